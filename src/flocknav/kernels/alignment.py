@@ -1,0 +1,522 @@
+"""Compiled alignment trials: VEM, VEM-alpha and WVEM (paper eq. 1-12, 20-23).
+
+One call runs a whole trial: every step rebuilds the cell list, recomputes
+the layers (eq. 7-8), measures the consistency degree (eq. 20-22), checks
+the stopping rule (eq. 23 with patience) and applies the heading update
+(eq. 11-12) and the motion (eq. 2-3).
+
+How it is fast and still exact float64:
+
+* Drones are kept sorted by cell (a stable counting sort each step, cheap as
+  drones barely move), so each neighbour block is a few contiguous runs and
+  the inner loop vectorises. ``ids`` maps the internal order to drone
+  labels; everything labelled by drone (noise draws, recordings, the returned
+  state) uses the labels.
+* A heading is carried as its unit vector ``(cos, sin)``. Eq. 11 then needs
+  no trigonometry: the new unit vector is the weighted sum normalised, turned
+  by the noise angle. Headings are turned back into angles (atan2) only for
+  output; an alpha drone's angle is kept exactly.
+* The consistency degree is first bounded cheaply (|sin| <= |angle|); the
+  exact value (one atan2 a drone) is computed only when the bound cannot
+  already tell that Deg is below the threshold, or when it is recorded.
+
+Randomness comes from a numpy ``Generator`` passed in; numba draws from it
+exactly as numpy does: one uniform on [-eta/2, eta/2] per drone per update,
+in label order, and none at all when eta = 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from flocknav.kernels.grid import (
+    bin_points,
+    block_runs,
+    cell_index,
+    grid_shape,
+    is_small_box,
+    minimum_image,
+    wrap_coordinate,
+)
+
+ALPHA = 1
+BETA = 2
+GAMMA = 3
+
+SYNCHRONOUS = 0
+SEQUENTIAL = 1
+
+# Rows of the internal float state.
+_X, _Y, _U, _V = 0, 1, 2, 3
+_NROW = 4
+
+_TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, nogil=True)
+def wrap_angle(t):
+    """Wrap an angle to ``(-pi, pi]``; angles already there are untouched."""
+    if -math.pi < t <= math.pi:
+        return t
+    t = math.pi - (math.pi - t) % _TWO_PI
+    if t <= -math.pi:
+        t += _TWO_PI
+    return t
+
+
+@njit(cache=True, nogil=True)
+def _resort(s, alpha, ids, grid, cell, order, start, tmp_f, tmp_b, tmp_i):
+    """Sort the internal state by cell, in place (``start`` then indexes cells)."""
+    mx, my, h, x0, y0 = grid
+    n = s.shape[1]
+    bin_points(s[_X], s[_Y], mx, my, h, x0, y0, cell, start, order)
+    for row in range(_NROW):
+        src = s[row]
+        for q in range(n):
+            tmp_f[q] = src[order[q]]
+        src[:] = tmp_f
+    for q in range(n):
+        tmp_b[q] = alpha[order[q]]
+    alpha[:] = tmp_b
+    for q in range(n):
+        tmp_i[q] = ids[order[q]]
+    ids[:] = tmp_i
+
+
+@njit(cache=True, nogil=True)
+def _layers(s, alpha, layer, box, radius, grid, start, brute, runs):
+    """Eq. 7-8: alpha (flag set), beta (0 < distance <= radius from an alpha), gamma.
+
+    Returns the number of alpha drones.
+    """
+    mx, my, h, x0, y0 = grid
+    lo, hi, sx, sy = runs
+    n = s.shape[1]
+    x = s[_X]
+    y = s[_Y]
+    r2 = radius * radius
+    n_alpha = 0
+    for q in range(n):
+        if alpha[q]:
+            layer[q] = ALPHA
+            n_alpha += 1
+        else:
+            layer[q] = GAMMA
+    if n_alpha == 0:
+        return 0
+    for a in range(n):
+        if not alpha[a]:
+            continue
+        if brute:
+            for q in range(n):
+                if not alpha[q]:
+                    dx = minimum_image(x[q] - x[a], box)
+                    dy = minimum_image(y[q] - y[a], box)
+                    d2 = dx * dx + dy * dy
+                    if 0.0 < d2 <= r2:
+                        layer[q] = BETA
+            continue
+        nr = block_runs(cell_index(x[a], y[a], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy)
+        for r in range(nr):
+            for q in range(lo[r], hi[r]):
+                if not alpha[q]:
+                    dx = x[q] + sx[r] - x[a]
+                    dy = y[q] + sy[r] - y[a]
+                    d2 = dx * dx + dy * dy
+                    if 0.0 < d2 <= r2:
+                        layer[q] = BETA
+    return n_alpha
+
+
+@njit(cache=True, nogil=True)
+def _consistency(s, alpha, n_alpha, ref_u, ref_v, threshold, exact):
+    """Eq. 20-22 and the polarisation; returns ``(deg, phi)``.
+
+    ``ref_u`` NaN means VEM: the reference is the flock's circular mean
+    heading. Alpha drones are the reference state and are left out of the
+    sum (they add exactly 0 when noise-free). A flock with no non-alpha drone
+    is fully consistent (Deg = 1). Unless ``exact``, a returned
+    ``deg < threshold`` may be an upper bound of the true value.
+    """
+    n = s.shape[1]
+    u = s[_U]
+    v = s[_V]
+    su = 0.0
+    sv = 0.0
+    for q in range(n):
+        su += u[q]
+        sv += v[q]
+    norm = math.sqrt(su * su + sv * sv)
+    phi = norm / n
+    if math.isnan(ref_u):
+        ref_u, ref_v = (su / norm, sv / norm) if norm > 0.0 else (1.0, 0.0)
+    n_free = n - n_alpha
+    if n_free == 0:
+        return 1.0, phi
+    if not exact:
+        bound = 0.0
+        for q in range(n):
+            if not alpha[q]:
+                bound += abs(u[q] * ref_v - v[q] * ref_u)
+        deg = (math.pi - bound / n_free) / math.pi
+        if deg < threshold:
+            return deg, phi
+    dev = 0.0
+    for q in range(n):
+        if not alpha[q]:
+            dev += math.atan2(abs(u[q] * ref_v - v[q] * ref_u), u[q] * ref_u + v[q] * ref_v)
+    return (math.pi - dev / n_free) / math.pi, phi
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _block_sums(bx, by, bu, bv, nb, xi, yi, r2):
+    """Weighted heading sums of eq. 11 over one candidate buffer.
+
+    Only the order of summation is relaxed (so that the loop vectorises); the
+    neighbour test ``0 < d^2 <= r^2`` is evaluated exactly.
+    """
+    c = 0.0
+    s = 0.0
+    for t in range(nb):
+        dx = bx[t] - xi
+        dy = by[t] - yi
+        d2 = dx * dx + dy * dy
+        m = np.float64(d2 <= r2) * np.float64(d2 > 0.0)
+        c += m * bu[t]
+        s += m * bv[t]
+    return c, s
+
+
+@njit(cache=True, nogil=True)
+def _synchronous_headings(s, alpha, ids, wu, wv, dem_u, dem_v, box, radius, grid, start, brute, runs, nu, nv):
+    """Every new unit heading from the state at step k (eq. 11 as written), before noise.
+
+    For each cell, the candidates of its 3 x 3 block are copied, shifted next
+    to it, into one buffer padded with far-away weightless entries to a
+    multiple of 8, so that the inner loop vectorises with no scalar tail.
+    (The buffers are allocated here: LLVM then knows they alias nothing.)
+    """
+    n = s.shape[1]
+    x = s[_X]
+    y = s[_Y]
+    u = s[_U]
+    v = s[_V]
+    r2 = radius * radius
+    lo, hi, sx, sy = runs
+    mx, my = grid[0], grid[1]
+    ncell = 1 if brute else mx * my
+    most = 0
+    if not brute:
+        for cc in range(ncell):
+            most = max(most, start[cc + 1] - start[cc])
+    size = 9 * most + 16
+    bx = np.empty(size)
+    by = np.empty(size)
+    bu = np.empty(size)
+    bv = np.empty(size)
+    for cc in range(ncell):
+        p0 = 0 if brute else start[cc]
+        p1 = n if brute else start[cc + 1]
+        if p0 == p1:
+            continue
+        nb = 0
+        if not brute:
+            cx = cc % mx
+            cy = cc // mx
+            if 1 <= cx < mx - 1 and 1 <= cy < my - 1:  # interior: three unshifted runs
+                nr = 3
+                for r in range(3):
+                    row = cc + (r - 1) * mx
+                    lo[r] = start[row - 1]
+                    hi[r] = start[row + 2]
+                    sx[r] = 0.0
+                    sy[r] = 0.0
+            else:
+                nr = block_runs(cc, mx, my, box, start, lo, hi, sx, sy)
+            for r in range(nr):
+                ox = sx[r]
+                oy = sy[r]
+                for q in range(lo[r], hi[r]):
+                    bx[nb] = x[q] + ox
+                    by[nb] = y[q] + oy
+                    bu[nb] = wu[q]
+                    bv[nb] = wv[q]
+                    nb += 1
+            padded = (nb + 3) // 4 * 4
+            for t in range(nb, padded):
+                bx[t] = np.inf
+                by[t] = np.inf
+                bu[t] = 0.0
+                bv[t] = 0.0
+            nb = padded
+        for p in range(p0, p1):
+            if alpha[p]:
+                nu[p] = dem_u[ids[p]]
+                nv[p] = dem_v[ids[p]]
+                continue
+            c = 0.0
+            sn = 0.0
+            if brute:
+                for q in range(n):
+                    dx = minimum_image(x[q] - x[p], box)
+                    dy = minimum_image(y[q] - y[p], box)
+                    d2 = dx * dx + dy * dy
+                    if 0.0 < d2 <= r2:
+                        c += wu[q]
+                        sn += wv[q]
+            else:
+                c, sn = _block_sums(bx, by, bu, bv, nb, x[p], y[p], r2)
+            if c == 0.0 and sn == 0.0:  # nobody seen: keep the heading
+                nu[p] = u[p]
+                nv[p] = v[p]
+            else:
+                inv_norm = 1.0 / math.sqrt(c * c + sn * sn)
+                nu[p] = c * inv_norm
+                nv[p] = sn * inv_norm
+
+
+@njit(cache=True, nogil=True)
+def _turn(a, b, dt):
+    """The unit heading ``(a, b)`` turned by the noise angle dt (eq. 11's dtheta)."""
+    cd = math.cos(dt)
+    sd = math.sin(dt)
+    return a * cd - b * sd, a * sd + b * cd
+
+
+@njit(cache=True, nogil=True)
+def _move(s, q, a, b, box, speed):
+    """Eq. 2-3 for drone q: new unit heading ``(a, b)``, constant speed, wrap."""
+    s[_U, q] = a
+    s[_V, q] = b
+    xn = s[_X, q] + speed * a
+    yn = s[_Y, q] + speed * b
+    if box > 0.0:
+        xn = wrap_coordinate(xn, box)
+        yn = wrap_coordinate(yn, box)
+    s[_X, q] = xn
+    s[_Y, q] = yn
+
+
+@njit(cache=True, nogil=True)
+def _sequential_sweep(s, alpha, ids, inv, layer, weights, dem_u, dem_v, draws, box, radius, speed, grid, start, brute, runs):
+    """Algorithm 1 read literally: drones in label order, each updated in place.
+
+    Drone i sees the new heading and position of every drone labelled below
+    it. Layers (and so weights) are those of step k, as SPEC section 3 fixes.
+    The cells were built with side >= radius + speed, so a drone that has
+    already moved this step is still found from its old cell.
+    """
+    mx, my, h, x0, y0 = grid
+    lo, hi, sx, sy = runs
+    n = s.shape[1]
+    x = s[_X]
+    y = s[_Y]
+    u = s[_U]
+    v = s[_V]
+    r2 = radius * radius
+    noisy = draws.shape[0] > 0
+    for i in range(n):
+        p = inv[i]
+        if alpha[p]:
+            a = dem_u[i]
+            b = dem_v[i]
+        else:
+            if brute:
+                nr = 1
+                lo[0] = 0
+                hi[0] = n
+            else:
+                nr = block_runs(cell_index(x[p], y[p], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy)
+            c = 0.0
+            sn = 0.0
+            for r in range(nr):
+                for q in range(lo[r], hi[r]):
+                    dx = minimum_image(x[q] - x[p], box)
+                    dy = minimum_image(y[q] - y[p], box)
+                    d2 = dx * dx + dy * dy
+                    if 0.0 < d2 <= r2:
+                        w = weights[layer[q]]
+                        c += w * u[q]
+                        sn += w * v[q]
+            if c == 0.0 and sn == 0.0:  # nobody seen: keep the heading
+                a = u[p]
+                b = v[p]
+            else:
+                norm = math.sqrt(c * c + sn * sn)
+                a = c / norm
+                b = sn / norm
+        if noisy:
+            a, b = _turn(a, b, draws[i])
+        _move(s, p, a, b, box, speed)
+
+
+@njit(cache=True, nogil=True)
+def _heading_angle(s, q, i, alpha, alpha_theta):
+    if alpha[q]:
+        return alpha_theta[i]
+    return math.atan2(s[_V, q], s[_U, q])
+
+
+@njit(cache=True, nogil=True)
+def run_alignment(
+    x,
+    y,
+    theta,
+    alpha,
+    demanded,
+    box,
+    radius,
+    speed,
+    noise,
+    weights,
+    update,
+    reference,
+    threshold,
+    patience,
+    max_steps,
+    rng,
+    deg_out,
+    phi_out,
+    counts_out,
+    every,
+    snap_x,
+    snap_y,
+    snap_th,
+    snap_layer,
+):
+    """Run one alignment trial in place; returns ``(last_step, k_con)``.
+
+    Arrays labelled by drone (N drones):
+        x, y, theta: float64 (N,), the state at step 0; overwritten with the
+            state at step ``last_step``.
+        alpha: bool (N,), the alpha flags; demanded: float64 (N,), the heading
+            each alpha drone flies (theta^d of eq. 11).
+    Scalars:
+        box: side L of the periodic box, or 0.0 for the open plane.
+        weights: float64 (4,), ``[unused, k_alpha, k_beta, k_gamma]``.
+        update: SYNCHRONOUS or SEQUENTIAL.
+        reference: theta_d of eq. 20, or NaN for the circular mean (VEM).
+        threshold, patience, max_steps: eq. 23 with the patience rule: stop
+            once Deg >= threshold held for ``patience`` consecutive steps
+            (``k_con`` is the first of them), or after ``max_steps`` updates
+            (``k_con = -1``: censored).
+        rng: numpy Generator for the noise.
+    Recording (zero-length arrays switch it off):
+        deg_out, phi_out: float64 (max_steps + 1,), Deg and polarisation.
+        counts_out: int64 (max_steps + 1, 3), alpha/beta/gamma counts.
+        every: snapshot period in steps (0: none); snap_x, snap_y, snap_th
+            (float64) and snap_layer (int8), each (max_steps // every + 1, N).
+    """
+    n = x.shape[0]
+    s = np.empty((_NROW, n))
+    s[_X] = x
+    s[_Y] = y
+    dem_u = np.empty(n)
+    dem_v = np.empty(n)
+    alpha_theta = np.empty(n)
+    for i in range(n):
+        s[_U, i] = math.cos(theta[i])
+        s[_V, i] = math.sin(theta[i])
+        dem_u[i] = math.cos(demanded[i])
+        dem_v[i] = math.sin(demanded[i])
+        alpha_theta[i] = theta[i]
+    al = alpha.copy()
+    ids = np.arange(n)
+    inv = np.empty(n, np.int64)
+    cell = np.empty(n, np.int64)
+    order = np.empty(n, np.int64)
+    layer = np.empty(n, np.int64)
+    tmp_f = np.empty(n)
+    tmp_b = np.empty(n, np.bool_)
+    tmp_i = np.empty(n, np.int64)
+    wu = np.empty(n)
+    wv = np.empty(n)
+    nu = np.empty(n)
+    nv = np.empty(n)
+    runs = (np.empty(9, np.int64), np.empty(9, np.int64), np.empty(9), np.empty(9))
+    noisy = noise > 0.0
+    draws = np.empty(n if noisy else 0)
+    half = 0.5 * noise
+    ref_u = math.cos(reference)
+    ref_v = math.sin(reference)
+    # Sequential sweeps must also find drones that moved earlier in the sweep.
+    cell_min = radius + speed if update == SEQUENTIAL else radius
+    start = np.empty(2, np.int64)
+    record = deg_out.shape[0] > 0
+    streak = 0
+    k_first = 0
+    k_con = -1
+    k = 0
+    while True:
+        grid = grid_shape(s[_X], s[_Y], box, cell_min)
+        mx, my = grid[0], grid[1]
+        brute = is_small_box(mx, box)
+        if not brute:
+            if start.shape[0] < mx * my + 1:
+                start = np.empty(mx * my + 1, np.int64)
+            _resort(s, al, ids, grid, cell, order, start, tmp_f, tmp_b, tmp_i)
+        n_alpha = _layers(s, al, layer, box, radius, grid, start, brute, runs)
+        exact = record or k >= max_steps
+        deg, phi = _consistency(s, al, n_alpha, ref_u, ref_v, threshold, exact)
+        if record:
+            deg_out[k] = deg
+            phi_out[k] = phi
+            for q in range(n):
+                counts_out[k, layer[q] - 1] += 1
+        if every > 0 and k % every == 0:
+            row = k // every
+            for q in range(n):
+                i = ids[q]
+                snap_x[row, i] = s[_X, q]
+                snap_y[row, i] = s[_Y, q]
+                snap_th[row, i] = _heading_angle(s, q, i, al, alpha_theta)
+                snap_layer[row, i] = layer[q]
+        if deg >= threshold:
+            if streak == 0:
+                k_first = k
+            streak += 1
+            if streak >= patience:
+                k_con = k_first
+                break
+        else:
+            streak = 0
+        if k >= max_steps:
+            break
+        if noisy:
+            for i in range(n):
+                draws[i] = rng.uniform(-half, half)
+        for q in range(n):
+            if al[q]:
+                i = ids[q]
+                alpha_theta[i] = wrap_angle(demanded[i] + (draws[i] if noisy else 0.0))
+        if update == SEQUENTIAL:
+            for q in range(n):
+                inv[ids[q]] = q
+            _sequential_sweep(
+                s, al, ids, inv, layer, weights, dem_u, dem_v, draws, box, radius, speed,
+                grid, start, brute, runs,
+            )
+        else:
+            for q in range(n):
+                w = weights[layer[q]]
+                wu[q] = w * s[_U, q]
+                wv[q] = w * s[_V, q]
+            _synchronous_headings(
+                s, al, ids, wu, wv, dem_u, dem_v, box, radius, grid, start, brute, runs, nu, nv
+            )
+            for q in range(n):
+                a = nu[q]
+                b = nv[q]
+                if noisy:
+                    a, b = _turn(a, b, draws[ids[q]])
+                _move(s, q, a, b, box, speed)
+        k += 1
+    for q in range(n):
+        i = ids[q]
+        x[i] = s[_X, q]
+        y[i] = s[_Y, q]
+        theta[i] = _heading_angle(s, q, i, al, alpha_theta)
+    return k, k_con

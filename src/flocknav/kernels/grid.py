@@ -1,0 +1,169 @@
+"""Cell lists: the spatial index behind every neighbour search.
+
+A grid of square cells of side ``h >= cell_min`` covers the periodic box
+``[0, L)^2`` (``box = L > 0``) or, in the open plane (``box = 0``), the
+bounding box of the drones. Two drones within ``cell_min`` of each other
+then sit in the same or in adjacent cells, so a search visits the 3 x 3
+block of cells around a drone instead of all N drones. Cells are numbered
+row by row, so once the drones are sorted by cell the three cells of a row of
+the block are one contiguous run of drones: a block is at most three runs
+(nine at the periodic x edges), each with the periodic shift that brings its
+drones next to the centre cell.
+
+In the periodic box the grid has ``m = floor(L / cell_min)`` cells a side;
+``m < 3`` means a block would visit a cell twice, and callers then fall back
+to a brute-force search (:func:`is_small_box`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Cells are made a hair larger than the search radius, so that a rounding
+# error in the cell index can never put two drones within the radius two
+# cells apart.
+_CELL_MARGIN = 1.0 + 1e-9
+# In the open plane a sparse flock would need a huge grid; cells grow instead
+# (any side >= cell_min is correct), so the grid has at most about this many
+# cells per drone.
+_MAX_CELLS_PER_DRONE = 4.0
+
+
+@njit(cache=True, nogil=True)
+def wrap_coordinate(x: float, box: float) -> float:
+    """Wrap one coordinate into ``[0, box)``."""
+    if 0.0 <= x < box:
+        return x
+    x = x % box
+    if x >= box:  # a tiny negative x rounds to box itself
+        x = 0.0
+    return x
+
+
+@njit(cache=True, nogil=True)
+def minimum_image(d: float, box: float) -> float:
+    """Minimum-image displacement component, for ``|d| < box``; ``box = 0``: open plane."""
+    if box > 0.0:
+        half = 0.5 * box
+        if d > half:
+            return d - box
+        if d < -half:
+            return d + box
+    return d
+
+
+@njit(cache=True, nogil=True)
+def grid_shape(x, y, box, cell_min):
+    """Choose the grid for drones at ``(x, y)``: returns ``(mx, my, h, x0, y0)``.
+
+    ``mx * my`` cells of side ``h``, lower-left corner ``(x0, y0)``.
+    """
+    n = x.shape[0]
+    if box > 0.0:
+        m = max(int(box / (cell_min * _CELL_MARGIN)), 1)
+        return m, m, box / m, 0.0, 0.0
+    if n == 0:
+        return 1, 1, cell_min * _CELL_MARGIN, 0.0, 0.0
+    x0 = x1 = x[0]
+    y0 = y1 = y[0]
+    for i in range(1, n):
+        x0 = min(x0, x[i])
+        x1 = max(x1, x[i])
+        y0 = min(y0, y[i])
+        y1 = max(y1, y[i])
+    side = math.sqrt(_MAX_CELLS_PER_DRONE * n) + 1.0
+    h = max(cell_min * _CELL_MARGIN, (x1 - x0) / side, (y1 - y0) / side)
+    return int((x1 - x0) / h) + 1, int((y1 - y0) / h) + 1, h, x0, y0
+
+
+@njit(cache=True, nogil=True)
+def is_small_box(mx: int, box: float) -> bool:
+    """True when a periodic grid is too coarse for 3 x 3 blocks (brute force instead)."""
+    return box > 0.0 and mx < 3
+
+
+@njit(cache=True, nogil=True)
+def cell_index(x, y, mx, my, h, x0, y0):
+    """Row-major index of the cell that holds ``(x, y)``."""
+    cx = min(max(int((x - x0) / h), 0), mx - 1)
+    cy = min(max(int((y - y0) / h), 0), my - 1)
+    return cy * mx + cx
+
+
+@njit(cache=True, nogil=True)
+def bin_points(x, y, mx, my, h, x0, y0, cell, start, order):
+    """Stable counting sort of the drones into cells.
+
+    Fills ``cell`` (N,: the cell of each drone), ``start`` (mx*my + 1,: the
+    drones of cell c are ``order[start[c]:start[c + 1]]``) and ``order`` (N,).
+    Stability leaves an almost-sorted input almost in place, which keeps the
+    memory traffic of large flocks sequential.
+    """
+    n = x.shape[0]
+    ncell = mx * my
+    start[: ncell + 1] = 0
+    for i in range(n):
+        c = cell_index(x[i], y[i], mx, my, h, x0, y0)
+        cell[i] = c
+        start[c + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:ncell].copy()
+    for i in range(n):
+        c = cell[i]
+        order[fill[c]] = i
+        fill[c] += 1
+
+
+@njit(cache=True, nogil=True)
+def block_runs(c, mx, my, box, start, lo, hi, sx, sy):
+    """The runs of sorted drones that make up the 3 x 3 block around cell ``c``.
+
+    Writes run r as drones ``lo[r]:hi[r]`` whose images next to cell ``c``
+    are at ``(x + sx[r], y + sy[r])``; returns the number of runs (3 to 9,
+    fewer at open-plane edges). Arrays need room for 9 runs.
+    """
+    cx = c % mx
+    cy = c // mx
+    periodic = box > 0.0
+    nr = 0
+    for dcy in range(-1, 2):
+        ry = cy + dcy
+        shift_y = 0.0
+        if periodic:
+            if ry < 0:
+                ry += my
+                shift_y = -box
+            elif ry >= my:
+                ry -= my
+                shift_y = box
+        elif ry < 0 or ry >= my:
+            continue
+        row = ry * mx
+        if not periodic or 1 <= cx <= mx - 2:
+            a = max(cx - 1, 0)
+            b = min(cx + 1, mx - 1)
+            lo[nr] = start[row + a]
+            hi[nr] = start[row + b + 1]
+            sx[nr] = 0.0
+            sy[nr] = shift_y
+            nr += 1
+            continue
+        for dcx in range(-1, 2):
+            rx = cx + dcx
+            shift_x = 0.0
+            if rx < 0:
+                rx += mx
+                shift_x = -box
+            elif rx >= mx:
+                rx -= mx
+                shift_x = box
+            lo[nr] = start[row + rx]
+            hi[nr] = start[row + rx + 1]
+            sx[nr] = shift_x
+            sy[nr] = shift_y
+            nr += 1
+    return nr
