@@ -1,0 +1,62 @@
+"""flocknav: drone swarms flying in formation when only one drone knows the way.
+
+The hierarchical weighting Vicsek model (WVEM) of "Flocking navigation for
+drone swarms with a hierarchical weighting Vicsek model" (Drones 2021, 5(3),
+74) and its baselines, VEM and VEM-alpha, on a compiled numba core.
+
+>>> import flocknav as fn
+>>> params = fn.AlignmentParams.for_model("wvem", agents=201, box=7.0)
+>>> params.model, round(params.density, 3)
+('wvem', 4.102)
+
+Importing flocknav is cheap: the compiled kernels load on the first run.
+"""
+
+from flocknav.metrics import consistency_degree, convergence_time, layer_counts, polarisation
+from flocknav.params import (
+    BOUNDARIES,
+    MODELS,
+    PAPER_DENSITY,
+    UPDATES,
+    AlignmentParams,
+    RunParams,
+    box_for_density,
+)
+from flocknav.simulate import (
+    Recording,
+    Series,
+    TrialResult,
+    Trials,
+    run_trial,
+    run_trials,
+    summarise,
+    trial_seed,
+)
+from flocknav.state import State, paper_initial_state, wrap_angle
+
+__all__ = [
+    "BOUNDARIES",
+    "MODELS",
+    "PAPER_DENSITY",
+    "UPDATES",
+    "AlignmentParams",
+    "Recording",
+    "RunParams",
+    "Series",
+    "State",
+    "TrialResult",
+    "Trials",
+    "box_for_density",
+    "consistency_degree",
+    "convergence_time",
+    "layer_counts",
+    "paper_initial_state",
+    "polarisation",
+    "run_trial",
+    "run_trials",
+    "summarise",
+    "trial_seed",
+    "wrap_angle",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,220 @@
+"""Parameters: frozen, validated dataclasses (SPEC sections 1-5, 7, 8.1).
+
+Every field is checked when the object is made; a bad value raises a
+``ValueError`` whose one line names the field, the value and what is
+allowed. Vary parameters with :func:`dataclasses.replace`, which validates
+again.
+
+>>> from flocknav import AlignmentParams
+>>> p = AlignmentParams.for_model("vem-alpha", agents=101, box=4.962)
+>>> p.model, p.k_alpha, p.informed
+('vem-alpha', 1.0, 1)
+>>> AlignmentParams(radius=-1)
+Traceback (most recent call last):
+...
+ValueError: radius: got -1, must be a finite number > 0
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, fields
+from typing import Any
+
+MODELS = ("vem", "vem-alpha", "wvem")
+UPDATES = ("synchronous", "sequential")
+BOUNDARIES = ("periodic", "open")
+
+PAPER_DENSITY = 4.102
+
+
+def box_for_density(agents: int, density: float = PAPER_DENSITY) -> float:
+    """Side L of the square box holding ``agents`` drones at ``density``.
+
+    Rounded to three decimals, which gives the paper's sizes exactly
+    (N = 101, 201, 501 -> L = 4.962, 7, 11.051).
+
+    >>> [box_for_density(n) for n in (101, 201, 501)]
+    [4.962, 7.0, 11.051]
+    """
+    check_int("agents", agents, minimum=1)
+    check_real("density", density, gt=0.0)
+    return round(math.sqrt(agents / density), 3)
+
+
+def check_int(name: str, value: Any, *, minimum: int) -> None:
+    """Refuse anything but an integer >= minimum (bools included)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{name}: got {value!r}, must be an integer >= {minimum}")
+
+
+def check_real(
+    name: str,
+    value: Any,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+) -> None:
+    """Refuse anything but a finite real number in the given range."""
+    bounds = []
+    if gt is not None:
+        bounds.append(f"> {gt:g}")
+    if ge is not None:
+        bounds.append(f">= {ge:g}")
+    if lt is not None:
+        bounds.append(f"< {lt:g}")
+    allowed = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
+    ok = (
+        isinstance(value, numbers.Real)
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and (gt is None or value > gt)
+        and (ge is None or value >= ge)
+        and (lt is None or value < lt)
+    )
+    if not ok:
+        raise ValueError(f"{name}: got {value!r}, must be {allowed}")
+
+
+def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name}: got {value!r}, must be one of {', '.join(choices)}")
+
+
+@dataclass(frozen=True)
+class AlignmentParams:
+    """One model of the Vicsek family and the paper's initial condition.
+
+    The model is fixed by who is informed and by the weights (SPEC section 4):
+    VEM has no alpha drone; VEM-alpha has alpha drones and equal weights;
+    WVEM has alpha drones and layer weights ``k_alpha > k_beta > k_gamma``.
+    :meth:`for_model` builds each from its name; :attr:`model` names it back.
+    Defaults are the paper's section 4.1 set-up (WVEM, N = 201, L = 7).
+
+    Attributes:
+        agents: number of drones N (>= 1).
+        box: side L of the periodic box (the initial square in the open plane).
+        radius: interaction radius r (eq. 4).
+        speed: constant speed v0 (eq. 2).
+        noise: noise intensity eta; dtheta is uniform on [-eta/2, eta/2].
+        k_alpha, k_beta, k_gamma: weights of alpha, beta, gamma drones (eq. 10).
+        informed: number of alpha drones (0 for VEM). They are drones
+            0 .. informed-1, start at the corner (0, 0) and fly ``reference``.
+        reference: heading of the alpha drones, the reference state theta_d of
+            eq. 20. VEM's reference is the flock's circular mean instead.
+        update: ``"synchronous"`` (eq. 11 as written) or ``"sequential"``
+            (Algorithm 1 literally, drones in label order, in place).
+        boundary: ``"periodic"`` box (paper sections 4.1-4.2) or ``"open"`` plane.
+    """
+
+    agents: int = 201
+    box: float = 7.0
+    radius: float = 1.0
+    speed: float = 0.03
+    noise: float = 0.0
+    k_alpha: float = 10.0
+    k_beta: float = 5.0
+    k_gamma: float = 1.0
+    informed: int = 1
+    reference: float = math.pi / 4
+    update: str = "synchronous"
+    boundary: str = "periodic"
+
+    def __post_init__(self) -> None:
+        check_int("agents", self.agents, minimum=1)
+        check_real("box", self.box, gt=0.0)
+        check_real("radius", self.radius, gt=0.0)
+        check_real("speed", self.speed, ge=0.0)
+        check_real("noise", self.noise, ge=0.0)
+        for name in ("k_alpha", "k_beta", "k_gamma"):
+            check_real(name, getattr(self, name), gt=0.0)
+        check_int("informed", self.informed, minimum=0)
+        if self.informed > self.agents:
+            raise ValueError(
+                f"informed: got {self.informed}, must be <= agents ({self.agents})"
+            )
+        check_real("reference", self.reference)
+        check_choice("update", self.update, UPDATES)
+        check_choice("boundary", self.boundary, BOUNDARIES)
+        # Plain Python numbers, so that equal parameters compare and hash equal.
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type == "float":
+                object.__setattr__(self, f.name, float(value))
+            elif f.type == "int":
+                object.__setattr__(self, f.name, int(value))
+
+    @classmethod
+    def for_model(cls, model: str, **overrides: Any) -> AlignmentParams:
+        """The named model (``vem``, ``vem-alpha``, ``wvem``) with the paper's settings.
+
+        VEM has no alpha drone and VEM-alpha has all weights 1 (SPEC section
+        4), so their weights cannot be overridden; asking to is an error
+        rather than being silently ignored.
+        """
+        check_choice("model", model, MODELS)
+        fixed: dict[str, Any] = {}
+        if model == "vem":
+            fixed = {"informed": 0, "k_alpha": 1.0, "k_beta": 1.0, "k_gamma": 1.0}
+        elif model == "vem-alpha":
+            fixed = {"k_alpha": 1.0, "k_beta": 1.0, "k_gamma": 1.0}
+        for name in fixed:
+            if name in overrides and overrides[name] != fixed[name]:
+                raise ValueError(
+                    f"{name}: got {overrides[name]!r}, but model {model} fixes it at "
+                    f"{fixed[name]:g} (use model wvem to set weights)"
+                )
+        params = cls(**{**overrides, **fixed})
+        if model != "vem" and params.informed == 0:
+            raise ValueError(f"informed: got 0, but model {model} needs >= 1 alpha drone")
+        return params
+
+    @property
+    def model(self) -> str:
+        """The model this is: ``vem``, ``vem-alpha`` or ``wvem``."""
+        if self.informed == 0:
+            return "vem"
+        if self.k_alpha == self.k_beta == self.k_gamma:
+            return "vem-alpha"
+        return "wvem"
+
+    @property
+    def density(self) -> float:
+        """rho = N / L^2."""
+        return self.agents / self.box**2
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """When a trial stops and what it records (SPEC section 7).
+
+    Attributes:
+        threshold: Deg_d of eq. 23, in (0, 1).
+        patience: a trial stops once Deg >= threshold has held for this many
+            consecutive steps; k_con is the first of them.
+        max_steps: at most this many updates; a trial that has not settled by
+            then is censored ("not converged", no k_con).
+        record_series: keep Deg, polarisation and layer counts of every step.
+        record_every: keep positions, headings and layers every this many
+            steps (0: never).
+    """
+
+    threshold: float = 0.9984
+    patience: int = 100
+    max_steps: int = 20_000
+    record_series: bool = False
+    record_every: int = 0
+
+    def __post_init__(self) -> None:
+        check_real("threshold", self.threshold, gt=0.0, lt=1.0)
+        check_int("patience", self.patience, minimum=1)
+        check_int("max_steps", self.max_steps, minimum=0)
+        if not isinstance(self.record_series, bool):
+            raise ValueError(f"record_series: got {self.record_series!r}, must be true or false")
+        check_int("record_every", self.record_every, minimum=0)
+        object.__setattr__(self, "threshold", float(self.threshold))
+        object.__setattr__(self, "patience", int(self.patience))
+        object.__setattr__(self, "max_steps", int(self.max_steps))
+        object.__setattr__(self, "record_every", int(self.record_every))

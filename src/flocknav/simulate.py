@@ -1,0 +1,326 @@
+"""Run alignment trials: one, or many in parallel (SPEC sections 4, 5, 7, 8 item 1).
+
+A trial is one initial condition run until it converges (eq. 23 with the
+patience rule) or reaches ``max_steps``. Trial ``i`` of root seed ``s``
+draws everything from ``numpy.random.SeedSequence(s, spawn_key=(i,))``,
+the same stream as ``SeedSequence(s).spawn(n)[i]``, so any trial can be
+replayed alone and results never depend on the number of workers or the
+order in which trials finish.
+
+>>> from flocknav import AlignmentParams, RunParams, run_trials
+>>> trials = run_trials(AlignmentParams(agents=50, box=3.5), trials=4, seed=1, workers=2)
+>>> trials.summary()["converged_fraction"]
+1.0
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from flocknav.params import AlignmentParams, RunParams, check_int
+from flocknav.state import State, paper_initial_state
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+
+def trial_seed(seed: int, trial: int) -> np.random.SeedSequence:
+    """The stream of trial ``trial`` under root seed ``seed``.
+
+    >>> a = trial_seed(7, 3).generate_state(2)
+    >>> b = np.random.SeedSequence(7).spawn(5)[3].generate_state(2)
+    >>> bool((a == b).all())
+    True
+    """
+    check_int("seed", seed, minimum=0)
+    check_int("trial", trial, minimum=0)
+    return np.random.SeedSequence(seed, spawn_key=(trial,))
+
+
+@dataclass(frozen=True, eq=False)
+class Series:
+    """Per-step measurements of one trial, steps 0 .. last (SPEC section 7).
+
+    Attributes:
+        consistency: float64 (K,), Deg(k) of eq. 22.
+        polarisation: float64 (K,), phi(k).
+        layer_counts: int64 (K, 3), drones in layers alpha, beta, gamma.
+    """
+
+    consistency: np.ndarray
+    polarisation: np.ndarray
+    layer_counts: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """Snapshots of one trial every ``record_every`` steps.
+
+    Attributes:
+        steps: int64 (S,), the step of each snapshot.
+        positions: float64 (S, N, 2).
+        headings: float64 (S, N).
+        layers: int8 (S, N), 1 alpha, 2 beta, 3 gamma.
+    """
+
+    steps: np.ndarray
+    positions: np.ndarray
+    headings: np.ndarray
+    layers: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class TrialResult:
+    """The outcome of one trial.
+
+    Attributes:
+        trial: index of the trial's stream under ``seed``.
+        seed: the root seed (None when the trial ran from a given state).
+        converged: whether Deg settled (eq. 23) within ``max_steps``.
+        k_con: the convergence time, or None when censored (never a number
+            that looks like a time).
+        steps: the last step simulated (k_con + patience - 1 when converged).
+        consistency, polarisation: Deg and phi at the last step (for VEM,
+            Deg is the self-consistency against the circular mean).
+        reference_consistency: Deg at the last step against
+            ``params.reference`` (pi/4 in the paper) for every model: it tells
+            whether the flock reached the reference state, which VEM cannot.
+        final: the state at the last step.
+        series, recording: present when asked for in :class:`RunParams`.
+    """
+
+    trial: int
+    seed: int | None
+    converged: bool
+    k_con: int | None
+    steps: int
+    consistency: float
+    reference_consistency: float
+    polarisation: float
+    final: State
+    series: Series | None = None
+    recording: Recording | None = None
+
+
+def run_trial(
+    params: AlignmentParams,
+    run: RunParams | None = None,
+    *,
+    seed: int = 0,
+    trial: int = 0,
+    state: State | None = None,
+) -> TrialResult:
+    """Run one trial; by default from the paper's initial condition.
+
+    ``seed`` and ``trial`` pick the stream (see :func:`trial_seed`); the
+    initial state is drawn from it unless ``state`` is given, and the noise
+    always comes from it.
+
+    >>> r = run_trial(AlignmentParams(agents=30, box=2.7), seed=3)
+    >>> r.converged, r.k_con is not None
+    (True, True)
+    """
+    from flocknav.kernels.alignment import SEQUENTIAL, SYNCHRONOUS, run_alignment
+
+    run = RunParams() if run is None else run
+    rng = np.random.default_rng(trial_seed(seed, trial))
+    if state is None:
+        state = paper_initial_state(params, rng)
+    elif state.agents != params.agents:
+        raise ValueError(f"state: has {state.agents} drones, params.agents is {params.agents}")
+    n = params.agents
+    x = state.positions[:, 0].copy()
+    y = state.positions[:, 1].copy()
+    theta = state.headings.copy()
+    steps_cap = run.max_steps + 1
+    length = steps_cap if run.record_series else 0
+    deg = np.zeros(length)
+    phi = np.zeros(length)
+    counts = np.zeros((length, 3), np.int64)
+    every = run.record_every
+    snaps = run.max_steps // every + 1 if every else 0
+    snap_x = np.zeros((snaps, n))
+    snap_y = np.zeros((snaps, n))
+    snap_th = np.zeros((snaps, n))
+    snap_layer = np.zeros((snaps, n), np.int8)
+    box = params.box if params.boundary == "periodic" else 0.0
+    reference = params.reference if params.informed > 0 else math.nan
+    weights = np.array([0.0, params.k_alpha, params.k_beta, params.k_gamma])
+    last, k_con = run_alignment(
+        x, y, theta, state.alpha.copy(), state.demanded.copy(),
+        box, params.radius, params.speed, params.noise, weights,
+        SEQUENTIAL if params.update == "sequential" else SYNCHRONOUS,
+        reference, run.threshold, run.patience, run.max_steps, rng,
+        deg, phi, counts, every, snap_x, snap_y, snap_th, snap_layer,
+    )  # fmt: skip
+    final = State(np.column_stack([x, y]), theta, state.alpha.copy(), state.demanded.copy())
+    from flocknav.metrics import consistency_degree, polarisation
+
+    series = None
+    if run.record_series:
+        series = Series(deg[: last + 1], phi[: last + 1], counts[: last + 1])
+    recording = None
+    if every:
+        taken = last // every + 1
+        recording = Recording(
+            np.arange(taken) * every,
+            np.stack([snap_x[:taken], snap_y[:taken]], axis=-1),
+            snap_th[:taken],
+            snap_layer[:taken],
+        )
+    return TrialResult(
+        trial=trial,
+        seed=seed,
+        converged=k_con >= 0,
+        k_con=int(k_con) if k_con >= 0 else None,
+        steps=int(last),
+        consistency=consistency_degree(
+            theta, None if params.informed == 0 else params.reference, alpha=state.alpha
+        ),
+        reference_consistency=consistency_degree(theta, params.reference, alpha=state.alpha),
+        polarisation=polarisation(theta),
+        final=final,
+        series=series,
+        recording=recording,
+    )
+
+
+def summarise(k_con: Sequence[int | None]) -> dict[str, Any]:
+    """Converged fraction, and mean and quartiles of k_con over converged trials.
+
+    Censored trials (None) count in the fraction only; the statistics are
+    None when no trial converged. Percentiles interpolate linearly (numpy's
+    default).
+
+    >>> summarise([10, 20, None, 30])
+    {'trials': 4, 'converged_fraction': 0.75, 'mean': 20.0, 'p25': 15.0, 'p50': 20.0, 'p75': 25.0}
+    """
+    done = np.array([k for k in k_con if k is not None], dtype=float)
+    out: dict[str, Any] = {
+        "trials": len(k_con),
+        "converged_fraction": done.size / len(k_con) if len(k_con) else 0.0,
+    }
+    if done.size:
+        q = np.percentile(done, [25, 50, 75])
+        stats = [float(done.mean()), *map(float, q)]
+    else:
+        stats = [None] * 4
+    out.update(zip(("mean", "p25", "p50", "p75"), stats, strict=True))
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Trials:
+    """Many trials of one parameter set, in trial order.
+
+    Attributes:
+        params, run: what was run.
+        seed: the root seed; trial i used :func:`trial_seed` (seed, i).
+        results: one :class:`TrialResult` per trial.
+        seconds: wall time of the whole batch.
+    """
+
+    params: AlignmentParams
+    run: RunParams
+    seed: int
+    results: tuple[TrialResult, ...]
+    seconds: float
+
+    @property
+    def k_con(self) -> np.ndarray:
+        """float64 (trials,): k_con, NaN where censored."""
+        return np.array([np.nan if r.k_con is None else r.k_con for r in self.results])
+
+    @property
+    def converged(self) -> np.ndarray:
+        return np.array([r.converged for r in self.results], dtype=bool)
+
+    def summary(self) -> dict[str, Any]:
+        """:func:`summarise` of the trials, with the model, the wall time and
+        ``reached_reference``: the fraction of trials whose final headings are
+        consistent (Deg >= threshold) with ``params.reference``."""
+        reached = [r.reference_consistency >= self.run.threshold for r in self.results]
+        return {
+            "model": self.params.model,
+            "agents": self.params.agents,
+            "box": self.params.box,
+            **summarise([r.k_con for r in self.results]),
+            "reached_reference": float(np.mean(reached)),
+            "seconds": self.seconds,
+        }
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per trial: the stream, the outcome and every parameter.
+
+        ``k_con`` is a nullable integer column (``<NA>`` where censored).
+        """
+        import pandas as pd
+
+        rows = pd.DataFrame(
+            {
+                "trial": [r.trial for r in self.results],
+                "seed": self.seed,
+                "converged": self.converged,
+                "k_con": pd.array([r.k_con for r in self.results], dtype="Int64"),
+                "steps": [r.steps for r in self.results],
+                "consistency": [r.consistency for r in self.results],
+                "reference_consistency": [r.reference_consistency for r in self.results],
+                "polarisation": [r.polarisation for r in self.results],
+            }
+        )
+        rows.insert(2, "model", self.params.model)
+        for name, value in {**asdict(self.params), **asdict(self.run)}.items():
+            rows[name] = value
+        return rows
+
+
+def run_trials(
+    params: AlignmentParams,
+    run: RunParams | None = None,
+    *,
+    trials: int = 100,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Trials:
+    """Run ``trials`` independent trials on ``workers`` threads (default: all cores).
+
+    The compiled kernel releases the GIL, so threads run trials truly in
+    parallel; each trial has its own stream, so the results are
+    bit-identical whatever ``workers`` is. ``progress(done)`` is called
+    after each finished trial.
+    """
+    check_int("trials", trials, minimum=1)
+    check_int("seed", seed, minimum=0)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    check_int("workers", workers, minimum=1)
+    run = RunParams() if run is None else run
+    begin = time.perf_counter()
+    done = 0
+
+    def one(i: int) -> TrialResult:
+        return run_trial(params, run, seed=seed, trial=i)
+
+    results: list[TrialResult] = []
+    if workers == 1 or trials == 1:
+        for i in range(trials):
+            results.append(one(i))
+            done += 1
+            if progress:
+                progress(done)
+    else:
+        with ThreadPoolExecutor(max_workers=min(workers, trials)) as pool:
+            for result in pool.map(one, range(trials)):
+                results.append(result)
+                done += 1
+                if progress:
+                    progress(done)
+    return Trials(params, run, seed, tuple(results), time.perf_counter() - begin)

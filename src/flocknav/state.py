@@ -1,0 +1,86 @@
+"""Swarm states and the paper's initial condition (SPEC section 8 item 1)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flocknav.params import AlignmentParams
+
+
+def wrap_angle(theta: np.ndarray) -> np.ndarray:
+    """Wrap angles to (-pi, pi]; angles already there are left untouched.
+
+    >>> wrap_angle(np.array([0.5, 3 * np.pi / 2, -np.pi])).round(4).tolist()
+    [0.5, -1.5708, 3.1416]
+    """
+    t = np.asarray(theta, dtype=float)
+    inside = (t > -math.pi) & (t <= math.pi)
+    w = math.pi - np.mod(math.pi - t, 2 * math.pi)
+    w = np.where(w <= -math.pi, w + 2 * math.pi, w)
+    return np.where(inside, t, w)
+
+
+@dataclass(frozen=True, eq=False)
+class State:
+    """The swarm at one step.
+
+    Attributes:
+        positions: float64 (N, 2), x_i(k).
+        headings: float64 (N,), theta_i(k) in (-pi, pi].
+        alpha: bool (N,), the alpha flags.
+        demanded: float64 (N,), the heading each alpha drone flies
+            (theta^d of eq. 11; ignored for the others).
+    """
+
+    positions: np.ndarray
+    headings: np.ndarray
+    alpha: np.ndarray
+    demanded: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = self.headings.shape[0]
+        shapes = {
+            "positions": ((n, 2), self.positions.shape),
+            "alpha": ((n,), self.alpha.shape),
+            "demanded": ((n,), self.demanded.shape),
+        }
+        for name, (want, got) in shapes.items():
+            if want != got:
+                raise ValueError(f"{name}: got shape {got}, must be {want} for {n} drones")
+        for name in ("positions", "headings", "demanded"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise ValueError(f"{name}: got a NaN or infinite value, must be finite")
+        for name in ("positions", "headings", "alpha", "demanded"):
+            getattr(self, name).setflags(write=False)
+
+    @property
+    def agents(self) -> int:
+        return int(self.headings.shape[0])
+
+
+def paper_initial_state(params: AlignmentParams, rng: np.random.Generator) -> State:
+    """The initial condition of the paper's section 4.1.
+
+    Draws, in this order, x then y of every drone uniform on [0, L) and
+    every heading uniform on [0, 2 pi) (stored wrapped to (-pi, pi]); then
+    the informed drones 0 .. informed-1 are put at the corner (0, 0) with the
+    reference heading. Nothing else is drawn, so a trial's stream is fully
+    determined by its seed.
+    """
+    n = params.agents
+    x = rng.uniform(0.0, params.box, n)
+    y = rng.uniform(0.0, params.box, n)
+    if params.boundary == "periodic":  # uniform() can round up to L itself
+        x[x >= params.box] = 0.0
+        y[y >= params.box] = 0.0
+    theta = wrap_angle(rng.uniform(0.0, 2 * math.pi, n))
+    alpha = np.zeros(n, dtype=bool)
+    alpha[: params.informed] = True
+    x[alpha] = 0.0
+    y[alpha] = 0.0
+    theta[alpha] = wrap_angle(np.array(params.reference))
+    demanded = np.where(alpha, theta, 0.0)
+    return State(np.column_stack([x, y]), theta, alpha, demanded)
