@@ -13,6 +13,7 @@ Importing flocknav is cheap: the compiled kernels load on the first run.
 """
 
 from flocknav.metrics import consistency_degree, convergence_time, layer_counts, polarisation
+from flocknav.neighbours import neighbours
 from flocknav.params import (
     BOUNDARIES,
     MODELS,
@@ -50,6 +51,7 @@ __all__ = [
     "consistency_degree",
     "convergence_time",
     "layer_counts",
+    "neighbours",
     "paper_initial_state",
     "polarisation",
     "run_trial",
