@@ -37,6 +37,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
+from functools import partial  # noqa: E402
 
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
@@ -97,6 +98,7 @@ class Timing:
     steps: int = 0
     seconds: float = 0.0
     note: str = ""
+    steady: float | None = None  # M agent-steps/s without the once-per-call cost
 
 
 # --------------------------------------------------------------------------- set-up
@@ -144,9 +146,16 @@ def available_memory() -> int:
     return 8 << 30
 
 
+def load_average() -> str:
+    """The 1, 5 and 15 minute load averages (other jobs on the machine skew timings)."""
+    if not hasattr(os, "getloadavg"):
+        return "?"
+    return ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
 def header() -> str:
     """Machine and library versions."""
-    load = ", ".join(f"{v:.2f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
+    load = load_average()
     return "\n".join(
         [
             "WVEM alignment step benchmark (synchronous, noise 0, one alpha drone)",
@@ -184,7 +193,7 @@ def kernel_run(flock: Flock, steps: int) -> Flock:
 
 def wrap_position(p: np.ndarray, box: float) -> np.ndarray:
     """Wrap coordinates into [0, box) (a tiny negative value rounds to 0, not box)."""
-    w = np.mod(p, box)
+    w: np.ndarray = np.mod(p, box)
     w[w >= box] = 0.0
     return w
 
@@ -301,30 +310,42 @@ def measure(
     target_s: float,
     repeats: int,
     first_steps: int = 1,
+    steady: bool = False,
 ) -> Timing:
     """Calibrate the step count to take ~``target_s``, then the best of ``repeats``.
 
-    The calibration run is also the warm-up. A single step longer than the
-    target is measured once or twice only (the calibration run counts).
+    The calibration runs (doubling the steps until one takes half the
+    target) are also the warm-up. When one step alone is longer than the
+    target it is measured once more at most (the calibration run counts).
+    With ``steady``, ``2 * steps`` are timed as well, and the difference gives
+    the rate without the once-per-call cost (allocation, first sort).
     """
-    t = time.perf_counter()
-    run(flock, first_steps)
-    first = time.perf_counter() - t
-    per_step = first / first_steps
-    if per_step >= target_s:
-        best = per_step
-        if repeats > 1 and per_step < 10.0:
+    steps = first_steps
+    while True:
+        t = time.perf_counter()
+        run(flock, steps)
+        took = time.perf_counter() - t
+        if took >= target_s / 2:
+            break
+        steps *= 2
+    if steps == 1 and took >= target_s:
+        best = took
+        if repeats > 1 and took < 10.0:
             best = min(best, best_time(run, flock, 1, 1))
-        return Timing(flock.n / best / 1e6, 1, best)
-    steps = max(1, round(target_s / per_step))
-    best = best_time(run, flock, steps, repeats)
-    return Timing(flock.n * steps / best / 1e6, steps, best)
+    else:
+        steps = max(1, round(steps * target_s / took))
+        best = best_time(run, flock, steps, repeats)
+    rate = flock.n * steps / best / 1e6
+    if not steady:
+        return Timing(rate, steps, best)
+    extra = best_time(run, flock, 2 * steps, repeats) - best
+    return Timing(rate, steps, best, steady=flock.n * steps / extra / 1e6 if extra > 0 else None)
 
 
 def pick_kdtree_method(flock: Flock) -> tuple[str, dict[str, float]]:
     """Time one step of each cKDTree search (best of 3); return the faster and the times."""
     times = {
-        method: best_time(stepper(lambda f, m=method: kdtree_step(f, m)), flock, 1, 3)
+        method: best_time(stepper(partial(kdtree_step, method=method)), flock, 1, 3)
         for method in ("query_pairs", "sparse_distance_matrix")
     }
     return min(times, key=times.__getitem__), times
@@ -341,11 +362,12 @@ def agreement(n: int, kd_method: str) -> list[str]:
     flock = paper_flock(n, seed=1)
     ref = kernel_run(flock, 1)
     lines = [f"Agreement with flocknav's kernel, one step at N = {n} (need < 1e-9):"]
-    for name, got in (("numpy O(N^2)", numpy_step(flock)), ("cKDTree", kdtree_step(flock, kd_method))):
+    for name, got in (
+        ("numpy O(N^2)", numpy_step(flock)),
+        ("cKDTree", kdtree_step(flock, kd_method)),
+    ):
         gap = heading_gap(got.theta, ref.theta)
-        pos = max(
-            float(np.abs(got.x - ref.x).max()), float(np.abs(got.y - ref.y).max())
-        )
+        pos = max(float(np.abs(got.x - ref.x).max()), float(np.abs(got.y - ref.y).max()))
         verdict = "ok" if gap < 1e-9 else "MISMATCH"
         lines.append(
             f"  {name:<13} max |d heading| = {gap:.1e}, max |d position| = {pos:.1e}  {verdict}"
@@ -357,7 +379,7 @@ def agreement(n: int, kd_method: str) -> list[str]:
 
 
 def fmt_rate(t: Timing) -> str:
-    return f"{t.rate:10.3f}" if t.rate is not None else f"{'n/a':>10}"
+    return f"{t.rate:9.3f}" if t.rate is not None else f"{'n/a':>9}"
 
 
 def fmt_ratio(a: Timing, b: Timing) -> str:
@@ -371,12 +393,13 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
     memory = available_memory()
     rows: list[tuple[int, float, Timing, Timing, Timing]] = []
     kd_per_agent: float | None = None  # seconds per agent-step at the last size
-    kd_run = stepper(lambda f: kdtree_step(f, kd_method))
+    kd_run = stepper(partial(kdtree_step, method=kd_method))
     notes: list[str] = []
     for n in sizes:
         flock = paper_flock(n)
         print(f"  N = {n:,} ...", end="", flush=True)
-        fn = measure(kernel_run, flock, target_s, repeats, first_steps=max(1, 1_000_000 // n))
+        first = max(1, 1_000_000 // n)
+        fn = measure(kernel_run, flock, target_s, repeats, first_steps=first, steady=True)
         need = NUMPY_BYTES_PER_PAIR * n * n
         if n > NUMPY_MAX_N or need > memory // 2:
             np_t = Timing(None, note=f"N x N arrays need ~{need / 2**30:,.0f} GiB")
@@ -397,31 +420,43 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
 
     lines = [
         "",
-        "Rates in million agent-steps per second (best of repeats; steps = per measurement)",
-        f"{'N':>10} {'L':>8} | {'flocknav':>10} {'steps':>6} {'>=7?':>5} | {'numpy':>10}"
-        f" {'steps':>5} | {'cKDTree':>10} {'steps':>5} | {'fn/numpy':>9} {'fn/cKDTree':>10}",
+        "Rates in million agent-steps per second, best of repeats; steps: per measurement;",
+        "steady: flocknav's rate without its once-per-call cost, from 'steps' and 2 x 'steps'",
+        f"{'N':>10} {'L':>8} | {'flocknav':>9} {'steps':>6} {'steady':>7} {'>=7?':>4} |"
+        f" {'numpy':>9} {'steps':>5} | {'cKDTree':>9} {'steps':>5} |"
+        f" {'fn/numpy':>8} {'fn/cKDTree':>10}",
     ]
     lines.append("-" * len(lines[-1]))
     for n, box, fn, np_t, kd_t in rows:
         ok = "ok" if fn.rate is not None and fn.rate >= TARGET_RATE else "MISS"
+        steady = f"{fn.steady:7.2f}" if fn.steady is not None else f"{'?':>7}"
         lines.append(
-            f"{n:>10,} {box:>8.3f} | {fmt_rate(fn)} {fn.steps:>6} {ok:>5} | {fmt_rate(np_t)}"
-            f" {np_t.steps or '-':>5} | {fmt_rate(kd_t)} {kd_t.steps or '-':>5} |"
-            f" {fmt_ratio(fn, np_t)} {fmt_ratio(fn, kd_t):>10}"
+            f"{n:>10,} {box:>8.3f} | {fmt_rate(fn)} {fn.steps:>6} {steady} {ok:>4} |"
+            f" {fmt_rate(np_t)} {np_t.steps or '-':>5} | {fmt_rate(kd_t)} {kd_t.steps or '-':>5} |"
+            f" {fmt_ratio(fn, np_t):>8} {fmt_ratio(fn, kd_t):>10}"
         )
     lines += notes
-    lines.append(f"  cKDTree search: {kd_method} (the faster of query_pairs and sparse_distance_matrix)")
-    lines.append(f"  target: flocknav >= {TARGET_RATE:g} M agent-steps/s per core for every N >= 201")
+    lines.append(f"  load average after the table: {load_average()}")
+    lines.append(
+        f"  cKDTree search: {kd_method} (the faster of query_pairs and sparse_distance_matrix)"
+    )
+    lines.append(
+        f"  target: flocknav >= {TARGET_RATE:g} M agent-steps/s per core for every N >= 201"
+        " (judged on the 'flocknav' column)"
+    )
 
     by_n = {n: fn for n, _, fn, _, _ in rows}
     small, large = by_n.get(5_000), by_n.get(1_000_000)
     if small and large and small.rate and large.rate:
         ratio = small.rate / large.rate
         verdict = "ok" if ratio <= TARGET_SCALING else "MISS"
-        lines.append(
+        line = (
             f"Cost per agent-step, N = 1,000,000 vs 5,000 (flocknav): {ratio:.2f}x"
             f"  (target <= {TARGET_SCALING:g}x)  {verdict}"
         )
+        if small.steady and large.steady:
+            line += f"; steady: {small.steady / large.steady:.2f}x"
+        lines.append(line)
     else:
         lines.append("Cost per agent-step, N = 1,000,000 vs 5,000: n/a (needs both sizes)")
     return lines
@@ -430,24 +465,33 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
 # --------------------------------------------------------------------------- workload, compile
 
 
-def workload(trials: int) -> list[str]:
-    """Table 1 workload (WVEM, N = 201, L = 7) on 1 and 2 worker threads."""
+def workload(trials: int, repeats: int) -> list[str]:
+    """Table 1 workload (WVEM, N = 201, L = 7) on 1 and 2 worker threads, best of repeats."""
     params = flocknav.AlignmentParams.for_model("wvem", agents=201, box=7.0)
-    flocknav.run_trial(params)  # warm-up: load the compiled kernel
-    results = {w: flocknav.run_trials(params, trials=trials, seed=0, workers=w) for w in (1, 2)}
+    flocknav.run_trials(params, trials=2, seed=0, workers=2)  # warm-up
+    results: dict[int, flocknav.Trials] = {}
+    for _ in range(repeats):  # alternate, so that a burst of load hits both alike
+        for w in (1, 2):
+            r = flocknav.run_trials(params, trials=trials, seed=0, workers=w)
+            if w not in results or r.seconds < results[w].seconds:
+                results[w] = r
     rate = {w: trials / r.seconds for w, r in results.items()}
     same = np.array_equal(results[1].k_con, results[2].k_con, equal_nan=True)
     speedup = rate[2] / rate[1]
     k = results[1].k_con
     lines = [
         "",
-        f"Table 1 workload: run_trials(wvem, N = 201, L = 7), {trials} trials, seed 0",
-        f"  mean k_con {np.nanmean(k):.1f} steps, converged {np.isfinite(k).mean():.0%}",
+        f"Table 1 workload: run_trials(wvem, N = 201, L = 7), {trials} trials, seed 0,"
+        f" best of {repeats}",
+        f"  mean k_con {np.nanmean(k):.1f} steps, converged {np.isfinite(k).mean():.0%},"
+        f" load average now {load_average()}",
     ]
     for w in (1, 2):
         lines.append(f"  workers = {w}: {rate[w]:8.1f} trials/s ({results[w].seconds:.2f} s)")
     verdict = "ok" if speedup >= TARGET_SPEEDUP else "MISS"
-    lines.append(f"  speed-up 2 vs 1 workers: {speedup:.2f}x (target >= {TARGET_SPEEDUP:g}x)  {verdict}")
+    lines.append(
+        f"  speed-up 2 vs 1 workers: {speedup:.2f}x (target >= {TARGET_SPEEDUP:g}x)  {verdict}"
+    )
     lines.append(f"  identical k_con arrays for 1 and 2 workers: {'yes' if same else 'NO'}")
     return lines
 
@@ -483,13 +527,24 @@ def parse_sizes(text: str) -> list[int]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true",
-                        help="N up to 5,000 only, fewer repeats, 20 trials for the workload")
-    parser.add_argument("--sizes", type=parse_sizes, default=None,
-                        help="comma-separated N, e.g. 201,501 (default: 201,501,5000,50000,1000000)")
-    parser.add_argument("--repeats", type=int, default=None, help="best of this many (default 3, quick 2)")
-    parser.add_argument("--trials", type=int, default=None, help="workload trials (default 100, quick 20)")
-    args = parser.parse_args(argv)  # fmt: skip
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="N up to 5,000 only, fewer repeats, 20 trials for the workload",
+    )
+    parser.add_argument(
+        "--sizes",
+        type=parse_sizes,
+        default=None,
+        help="comma-separated N, e.g. 201,501 (default: 201,501,5000,50000,1000000)",
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=None, help="best of this many (default 3, quick 2)"
+    )
+    parser.add_argument(
+        "--trials", type=int, default=None, help="workload trials (default 100, quick 20)"
+    )
+    args = parser.parse_args(argv)
 
     sizes = args.sizes or [n for n in DEFAULT_SIZES if not args.quick or n <= QUICK_MAX_N]
     repeats = args.repeats or (2 if args.quick else 3)
@@ -510,7 +565,7 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(agreement(201, kd_method)))
     print("\nMeasuring ...")
     print("\n".join(size_table(sizes, repeats, target_s, kd_method)))
-    print("\n".join(workload(trials)))
+    print("\n".join(workload(trials, repeats)))
     print("\n".join(compile_times()))
     print(f"\nTotal benchmark time {time.perf_counter() - begin:.0f} s")
     return 0

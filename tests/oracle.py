@@ -37,7 +37,9 @@ def adjacency(x: np.ndarray, y: np.ndarray, box: float, radius: float) -> np.nda
     return (d2 > 0) & (d2 <= radius * radius)
 
 
-def layers(x: np.ndarray, y: np.ndarray, alpha: np.ndarray, box: float, radius: float) -> np.ndarray:
+def layers(
+    x: np.ndarray, y: np.ndarray, alpha: np.ndarray, box: float, radius: float
+) -> np.ndarray:
     """Eq. 7-8."""
     a = adjacency(x, y, box, radius)
     beta = ~alpha & a[:, alpha].any(axis=1)

@@ -67,9 +67,7 @@ def swarms(draw):
 def compare(case):
     args = (case["x"], case["y"], case["th"], case["alpha"], case["dem"], case["box"],
             case["radius"], case["speed"], case["weights"], case["steps"])  # fmt: skip
-    kx, ky, kt = kernel_steps(
-        *args, noise=case["noise"], seed=case["seed"], update=case["update"]
-    )
+    kx, ky, kt = kernel_steps(*args, noise=case["noise"], seed=case["seed"], update=case["update"])
     ox, oy, ot = oracle_steps(*args, case["noise"], case["seed"], case["update"])
     return (
         angle_error(kt, ot),
@@ -110,14 +108,14 @@ def test_alpha_heading_is_exactly_the_demanded_one():
 
 
 def test_lone_drone_keeps_its_heading():
-    x, y, th = kernel_steps([1.0, 5.0], [1.0, 5.0], [0.3, -2.0], [False, False], [0, 0],
+    x, _, th = kernel_steps([1.0, 5.0], [1.0, 5.0], [0.3, -2.0], [False, False], [0, 0],
                             10.0, 1.0, 0.1, (1, 1, 1), 7)  # fmt: skip
     assert angle_error(th, [0.3, -2.0]) < TOL
     assert x[0] == pytest.approx(1.0 + 0.7 * np.cos(0.3))
 
 
 def test_lone_drone_with_noise_keeps_heading_plus_noise():
-    x, y, th = kernel_steps([1.0], [1.0], [0.3], [False], [0.0], 10.0, 1.0, 0.1, (1, 1, 1), 1,
+    _, _, th = kernel_steps([1.0], [1.0], [0.3], [False], [0.0], 10.0, 1.0, 0.1, (1, 1, 1), 1,
                             noise=1.0, seed=9)  # fmt: skip
     dt = np.random.default_rng(9).uniform(-0.5, 0.5, 1)
     assert angle_error(th, 0.3 + dt) < TOL
@@ -132,7 +130,7 @@ def test_exactly_cancelling_neighbours_keep_the_heading():
             break
     else:
         pytest.skip("no exactly cancelling pair found")
-    x, y, th = kernel_steps([1.0, 1.5, 0.5], [1.0, 1.0, 1.0], [0.4, a, b], [False] * 3, [0] * 3,
+    _, _, th = kernel_steps([1.0, 1.5, 0.5], [1.0, 1.0, 1.0], [0.4, a, b], [False] * 3, [0] * 3,
                             0.0, 0.6, 0.0, (1, 1, 1), 1)  # fmt: skip
     assert th[0] == pytest.approx(0.4, abs=TOL)
 
@@ -151,7 +149,9 @@ def test_recorded_layers_and_consistency_match_the_oracle():
         assert series.layer_counts[k].tolist() == np.bincount(want, minlength=4)[1:].tolist()
         deg = oracle.consistency_degree(rec.headings[k], alpha, p.reference)
         assert series.consistency[k] == pytest.approx(deg, abs=TOL)
-        assert series.polarisation[k] == pytest.approx(oracle.polarisation(rec.headings[k]), abs=TOL)
+        assert series.polarisation[k] == pytest.approx(
+            oracle.polarisation(rec.headings[k]), abs=TOL
+        )
 
 
 def test_vem_reference_is_the_circular_mean():
@@ -174,6 +174,6 @@ def test_single_drone_and_identical_positions_run():
                   state=state)  # fmt: skip
     assert np.isfinite(r.final.headings).all()
     # Nobody sees anybody at distance 0: every heading is kept for the first step.
-    x, _, th = kernel_steps(pos[:, 0], pos[:, 1], state.headings, state.alpha, state.demanded,
+    _, _, th = kernel_steps(pos[:, 0], pos[:, 1], state.headings, state.alpha, state.demanded,
                             4.0, 1.0, 0.0, (1, 1, 1), 1)  # fmt: skip
     assert angle_error(th, state.headings) < TOL

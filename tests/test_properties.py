@@ -7,7 +7,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from flocknav import AlignmentParams, RunParams, consistency_degree, polarisation, run_trial, run_trials
+from flocknav import (
+    AlignmentParams,
+    RunParams,
+    consistency_degree,
+    polarisation,
+    run_trial,
+    run_trials,
+)
 from tests import oracle
 from tests.kernel_helpers import kernel_steps
 

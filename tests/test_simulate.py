@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flocknav import AlignmentParams, RunParams, State, paper_initial_state, run_trial, run_trials, trial_seed
+from flocknav import (
+    AlignmentParams,
+    RunParams,
+    State,
+    paper_initial_state,
+    run_trial,
+    run_trials,
+    trial_seed,
+)
 
 
 def test_trial_streams_are_spawned_children():
@@ -32,8 +40,10 @@ def test_state_is_validated():
     with pytest.raises(ValueError, match="headings: got a NaN"):
         State(np.zeros((2, 2)), np.array([0.0, np.nan]), np.zeros(2, bool), np.zeros(2))
     with pytest.raises(ValueError, match="state: has 2 drones"):
-        run_trial(AlignmentParams(agents=3, box=1.0),
-                  state=State(np.zeros((2, 2)), np.zeros(2), np.zeros(2, bool), np.zeros(2)))
+        run_trial(
+            AlignmentParams(agents=3, box=1.0),
+            state=State(np.zeros((2, 2)), np.zeros(2), np.zeros(2, bool), np.zeros(2)),
+        )
 
 
 def test_table_has_one_row_per_trial_with_every_parameter():
@@ -59,8 +69,12 @@ def test_recording_shapes():
     assert rec.steps.tolist() == [0, 10, 20][: r.steps // 10 + 1]
     assert rec.positions.shape == (len(rec.steps), 30, 2)
     assert rec.layers.dtype == np.int8 and set(np.unique(rec.layers)) <= {1, 2, 3}
-    assert np.array_equal(rec.positions[0], paper_initial_state(
-        AlignmentParams(agents=30, box=2.7), np.random.default_rng(trial_seed(1, 0))).positions)
+    assert np.array_equal(
+        rec.positions[0],
+        paper_initial_state(
+            AlignmentParams(agents=30, box=2.7), np.random.default_rng(trial_seed(1, 0))
+        ).positions,
+    )
 
 
 def test_open_plane_runs():

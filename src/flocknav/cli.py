@@ -79,9 +79,9 @@ def write_table(frame: Any, out: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def resolve_align(options: dict[str, Any], config: Path | None) -> tuple[
-    AlignmentParams, RunParams, dict[str, Any]
-]:
+def resolve_align(
+    options: dict[str, Any], config: Path | None
+) -> tuple[AlignmentParams, RunParams, dict[str, Any]]:
     """Merge a config file under the given options and build the parameters.
 
     Returns ``(params, run, batch)`` with batch = trials, seed, workers.
@@ -97,7 +97,7 @@ def resolve_align(options: dict[str, Any], config: Path | None) -> tuple[
     agents = merged.get("agents", AlignmentParams.agents)
     if "box" not in merged:
         merged["box"] = box_for_density(agents, PAPER_DENSITY if density is None else density)
-    batch = {k: merged.pop(k) for k in ("trials", "seed", "workers") if k in merged}
+    batch: dict[str, Any] = {k: merged.pop(k) for k in ("trials", "seed", "workers") if k in merged}
     run = RunParams(**{k: merged.pop(k) for k in _RUN_KEYS if k in merged})
     params = AlignmentParams.for_model(model, **merged)
     batch.setdefault("trials", 100)
@@ -142,7 +142,9 @@ def _report(summary: dict[str, Any], params: AlignmentParams, batch: dict[str, A
         f"  wall time        {summary['seconds']:.2f} s",
     ]
     if done < summary["trials"]:
-        lines.append("  (statistics over converged trials only; censored trials count as not converged)")
+        lines.append(
+            "  (statistics over converged trials only; censored trials count as not converged)"
+        )
     return "\n".join(lines)
 
 
@@ -153,7 +155,9 @@ def _main() -> None:
 
 @app.command()
 def align(
-    model: Annotated[str | None, typer.Option(help="vem, vem-alpha or wvem [default: wvem]")] = None,
+    model: Annotated[
+        str | None, typer.Option(help="vem, vem-alpha or wvem [default: wvem]")
+    ] = None,
     agents: Annotated[int | None, typer.Option(help="Number of drones N [default: 201]")] = None,
     box: Annotated[float | None, typer.Option(help="Box side L [default: from --density]")] = None,
     density: Annotated[
@@ -162,9 +166,13 @@ def align(
     radius: Annotated[float | None, typer.Option(help="Interaction radius r [default: 1]")] = None,
     speed: Annotated[float | None, typer.Option(help="Speed v0 [default: 0.03]")] = None,
     noise: Annotated[float | None, typer.Option(help="Noise intensity eta [default: 0]")] = None,
-    k_alpha: Annotated[float | None, typer.Option(help="Weight of alpha drones [default: 10]")] = None,
+    k_alpha: Annotated[
+        float | None, typer.Option(help="Weight of alpha drones [default: 10]")
+    ] = None,
     k_beta: Annotated[float | None, typer.Option(help="Weight of beta drones [default: 5]")] = None,
-    k_gamma: Annotated[float | None, typer.Option(help="Weight of gamma drones [default: 1]")] = None,
+    k_gamma: Annotated[
+        float | None, typer.Option(help="Weight of gamma drones [default: 1]")
+    ] = None,
     informed: Annotated[int | None, typer.Option(help="Alpha drones [default: 1; vem: 0]")] = None,
     reference: Annotated[
         float | None, typer.Option(help="Alpha heading / reference, radians [default: pi/4]")
@@ -172,7 +180,9 @@ def align(
     update: Annotated[
         str | None, typer.Option(help="synchronous or sequential [default: synchronous]")
     ] = None,
-    boundary: Annotated[str | None, typer.Option(help="periodic or open [default: periodic]")] = None,
+    boundary: Annotated[
+        str | None, typer.Option(help="periodic or open [default: periodic]")
+    ] = None,
     threshold: Annotated[
         float | None, typer.Option(help="Consistency threshold Deg_d [default: 0.9984]")
     ] = None,
@@ -182,7 +192,9 @@ def align(
     max_steps: Annotated[int | None, typer.Option(help="Step limit k_max [default: 20000]")] = None,
     trials: Annotated[int | None, typer.Option(help="Independent trials [default: 100]")] = None,
     seed: Annotated[int | None, typer.Option(help="Root seed [default: 0]")] = None,
-    workers: Annotated[int | None, typer.Option(help="Parallel workers [default: all cores]")] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Parallel workers [default: all cores]")
+    ] = None,
     out: Annotated[
         Path | None, typer.Option(help="Write one row per trial to FILE (.parquet or .csv)")
     ] = None,

@@ -36,7 +36,10 @@ def neighbours(
         check_real("box", box, gt=0.0)
         side = float(box)
         if ((pos < 0) | (pos >= side)).any():
-            raise ValueError(f"positions: must lie in [0, {side:g}) in a periodic box of side {side:g}")
+            raise ValueError(
+                f"positions: must lie in [0, {side:g}) in a periodic box of side {side:g}"
+            )
     x = np.ascontiguousarray(pos[:, 0])
     y = np.ascontiguousarray(pos[:, 1])
-    return neighbour_lists(x, y, side, float(radius))
+    offsets, indices = neighbour_lists(x, y, side, float(radius))
+    return np.asarray(offsets), np.asarray(indices)

@@ -66,14 +66,15 @@ def check_real(
     if lt is not None:
         bounds.append(f"< {lt:g}")
     allowed = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
-    ok = (
-        isinstance(value, numbers.Real)
-        and not isinstance(value, bool)
-        and math.isfinite(value)
-        and (gt is None or value > gt)
-        and (ge is None or value >= ge)
-        and (lt is None or value < lt)
-    )
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if ok:
+        v = float(value)
+        ok = (
+            math.isfinite(v)
+            and (gt is None or v > gt)
+            and (ge is None or v >= ge)
+            and (lt is None or v < lt)
+        )
     if not ok:
         raise ValueError(f"{name}: got {value!r}, must be {allowed}")
 
@@ -132,9 +133,7 @@ class AlignmentParams:
             check_real(name, getattr(self, name), gt=0.0)
         check_int("informed", self.informed, minimum=0)
         if self.informed > self.agents:
-            raise ValueError(
-                f"informed: got {self.informed}, must be <= agents ({self.agents})"
-            )
+            raise ValueError(f"informed: got {self.informed}, must be <= agents ({self.agents})")
         check_real("reference", self.reference)
         check_choice("update", self.update, UPDATES)
         check_choice("boundary", self.boundary, BOUNDARIES)

@@ -208,11 +208,9 @@ def summarise(k_con: Sequence[int | None]) -> dict[str, Any]:
         "trials": len(k_con),
         "converged_fraction": done.size / len(k_con) if len(k_con) else 0.0,
     }
+    stats: list[float | None] = [None] * 4
     if done.size:
-        q = np.percentile(done, [25, 50, 75])
-        stats = [float(done.mean()), *map(float, q)]
-    else:
-        stats = [None] * 4
+        stats = [float(done.mean()), *map(float, np.percentile(done, [25, 50, 75]))]
     out.update(zip(("mean", "p25", "p50", "p75"), stats, strict=True))
     return out
 

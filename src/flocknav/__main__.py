@@ -1,0 +1,3 @@
+from flocknav.cli import main
+
+main()
