@@ -58,6 +58,10 @@ QUICK_MAX_N = 5_000
 NUMPY_MAX_N = 5_000
 NUMPY_BYTES_PER_PAIR = 40  # peak of the O(N^2) step: ~5 float64 N x N arrays
 KDTREE_MAX_STEP_S = 20.0
+# From this N on, a measurement is only a few kernel steps, so the kernel's
+# once-per-call cost (allocation, the first sort by cell) shows; below, it is
+# lost in thousands of steps and the "steady" estimate would be noise.
+STEADY_MIN_N = 50_000
 
 TARGET_RATE = 7.0  # M agent-steps/s per core, every N >= 201
 TARGET_SCALING = 2.0  # per-agent-step cost at 1e6 within 2x of 5,000
@@ -399,7 +403,7 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
         flock = paper_flock(n)
         print(f"  N = {n:,} ...", end="", flush=True)
         first = max(1, 1_000_000 // n)
-        fn = measure(kernel_run, flock, target_s, repeats, first_steps=first, steady=True)
+        fn = measure(kernel_run, flock, target_s, repeats, first, steady=n >= STEADY_MIN_N)
         need = NUMPY_BYTES_PER_PAIR * n * n
         if n > NUMPY_MAX_N or need > memory // 2:
             np_t = Timing(None, note=f"N x N arrays need ~{need / 2**30:,.0f} GiB")
@@ -421,7 +425,7 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
     lines = [
         "",
         "Rates in million agent-steps per second, best of repeats; steps: per measurement;",
-        "steady: flocknav's rate without its once-per-call cost, from 'steps' and 2 x 'steps'",
+        "steady (N >= 50,000): flocknav without its once-per-call cost, from steps and 2 x steps",
         f"{'N':>10} {'L':>8} | {'flocknav':>9} {'steps':>6} {'steady':>7} {'>=7?':>4} |"
         f" {'numpy':>9} {'steps':>5} | {'cKDTree':>9} {'steps':>5} |"
         f" {'fn/numpy':>8} {'fn/cKDTree':>10}",
@@ -429,7 +433,7 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
     lines.append("-" * len(lines[-1]))
     for n, box, fn, np_t, kd_t in rows:
         ok = "ok" if fn.rate is not None and fn.rate >= TARGET_RATE else "MISS"
-        steady = f"{fn.steady:7.2f}" if fn.steady is not None else f"{'?':>7}"
+        steady = f"{fn.steady:7.2f}" if fn.steady is not None else f"{'-':>7}"
         lines.append(
             f"{n:>10,} {box:>8.3f} | {fmt_rate(fn)} {fn.steps:>6} {steady} {ok:>4} |"
             f" {fmt_rate(np_t)} {np_t.steps or '-':>5} | {fmt_rate(kd_t)} {kd_t.steps or '-':>5} |"
@@ -454,8 +458,8 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
             f"Cost per agent-step, N = 1,000,000 vs 5,000 (flocknav): {ratio:.2f}x"
             f"  (target <= {TARGET_SCALING:g}x)  {verdict}"
         )
-        if small.steady and large.steady:
-            line += f"; steady: {small.steady / large.steady:.2f}x"
+        if large.steady:
+            line += f"; steady: {small.rate / large.steady:.2f}x"
         lines.append(line)
     else:
         lines.append("Cost per agent-step, N = 1,000,000 vs 5,000: n/a (needs both sizes)")

@@ -91,3 +91,18 @@ def test_bad_batch_arguments():
         run_trials(AlignmentParams(), trials=1, workers=0)
     with pytest.raises(ValueError, match="seed: got -1"):
         run_trials(AlignmentParams(), trials=1, seed=-1)
+
+
+def test_importing_flocknav_does_not_load_numba():
+    import subprocess
+    import sys
+
+    code = "import sys, flocknav; assert 'numba' not in sys.modules, 'numba imported'"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_progress_is_reported_for_every_trial():
+    seen: list[int] = []
+    run_trials(AlignmentParams(agents=30, box=2.7), trials=5, workers=2, progress=seen.append)
+    assert sorted(seen) == [1, 2, 3, 4, 5]

@@ -19,7 +19,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -302,23 +302,22 @@ def run_trials(
     check_int("workers", workers, minimum=1)
     run = RunParams() if run is None else run
     begin = time.perf_counter()
-    done = 0
 
     def one(i: int) -> TrialResult:
         return run_trial(params, run, seed=seed, trial=i)
 
-    results: list[TrialResult] = []
+    results: list[TrialResult | None] = [None] * trials
     if workers == 1 or trials == 1:
         for i in range(trials):
-            results.append(one(i))
-            done += 1
+            results[i] = one(i)
             if progress:
-                progress(done)
+                progress(i + 1)
     else:
         with ThreadPoolExecutor(max_workers=min(workers, trials)) as pool:
-            for result in pool.map(one, range(trials)):
-                results.append(result)
-                done += 1
+            futures = {pool.submit(one, i): i for i in range(trials)}
+            for done, future in enumerate(as_completed(futures), start=1):
+                results[futures[future]] = future.result()
                 if progress:
                     progress(done)
-    return Trials(params, run, seed, tuple(results), time.perf_counter() - begin)
+    finished = tuple(r for r in results if r is not None)
+    return Trials(params, run, seed, finished, time.perf_counter() - begin)
