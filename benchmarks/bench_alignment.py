@@ -474,11 +474,15 @@ def workload(trials: int, repeats: int) -> list[str]:
     params = flocknav.AlignmentParams.for_model("wvem", agents=201, box=7.0)
     flocknav.run_trials(params, trials=2, seed=0, workers=2)  # warm-up
     results: dict[int, flocknav.Trials] = {}
+    cores: dict[int, float] = {}  # CPU time / wall time of the best run
     for _ in range(repeats):  # alternate, so that a burst of load hits both alike
         for w in (1, 2):
+            cpu = time.process_time()
             r = flocknav.run_trials(params, trials=trials, seed=0, workers=w)
+            cpu = time.process_time() - cpu
             if w not in results or r.seconds < results[w].seconds:
                 results[w] = r
+                cores[w] = cpu / r.seconds
     rate = {w: trials / r.seconds for w, r in results.items()}
     same = np.array_equal(results[1].k_con, results[2].k_con, equal_nan=True)
     speedup = rate[2] / rate[1]
@@ -491,12 +495,17 @@ def workload(trials: int, repeats: int) -> list[str]:
         f" load average now {load_average()}",
     ]
     for w in (1, 2):
-        lines.append(f"  workers = {w}: {rate[w]:8.1f} trials/s ({results[w].seconds:.2f} s)")
+        lines.append(
+            f"  workers = {w}: {rate[w]:8.1f} trials/s ({results[w].seconds:.2f} s,"
+            f" {cores[w]:.2f} cores busy)"
+        )
     verdict = "ok" if speedup >= TARGET_SPEEDUP else "MISS"
     lines.append(
         f"  speed-up 2 vs 1 workers: {speedup:.2f}x (target >= {TARGET_SPEEDUP:g}x)  {verdict}"
     )
     lines.append(f"  identical k_con arrays for 1 and 2 workers: {'yes' if same else 'NO'}")
+    if cores[2] < 1.5:
+        lines.append("  (2 workers kept under 1.5 cores busy: other jobs are sharing the CPUs)")
     return lines
 
 

@@ -69,12 +69,62 @@ class Recording:
         positions: float64 (S, N, 2).
         headings: float64 (S, N).
         layers: int8 (S, N), 1 alpha, 2 beta, 3 gamma.
+        flags: int8 (S, N), scenario flags s_i = knows_path + 2 detects_obstacle
+            (eq. 13), or None where there are no scenarios (alignment trials).
     """
 
     steps: np.ndarray
     positions: np.ndarray
     headings: np.ndarray
     layers: np.ndarray
+    flags: np.ndarray | None = None
+
+    def to_frame(self) -> pd.DataFrame:
+        """Long form: one row per snapshot and drone (step, drone, x, y, heading, layer[, flag])."""
+        import pandas as pd
+
+        s, n = self.headings.shape
+        cols: dict[str, Any] = {
+            "step": np.repeat(self.steps, n),
+            "drone": np.tile(np.arange(n), s),
+            "x": self.positions[..., 0].ravel(),
+            "y": self.positions[..., 1].ravel(),
+            "heading": self.headings.ravel(),
+            "layer": self.layers.ravel(),
+        }
+        if self.flags is not None:
+            cols["flag"] = self.flags.ravel()
+        return pd.DataFrame(cols)
+
+
+def map_trials(
+    one: Callable[[int], Any],
+    trials: int,
+    workers: int | None,
+    progress: Callable[[int], None] | None = None,
+) -> list[Any]:
+    """``[one(i) for i in range(trials)]`` on ``workers`` threads, in trial order.
+
+    The compiled kernels release the GIL, so threads run trials truly in
+    parallel. ``progress(done)`` is called after each finished trial.
+    """
+    check_int("trials", trials, minimum=1)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    check_int("workers", workers, minimum=1)
+    results: list[Any] = [None] * trials
+    if workers == 1 or trials == 1:
+        for i in range(trials):
+            results[i] = one(i)
+            if progress:
+                progress(i + 1)
+        return results
+    with ThreadPoolExecutor(max_workers=min(workers, trials)) as pool:
+        futures = {pool.submit(one, i): i for i in range(trials)}
+        for done, future in enumerate(as_completed(futures), start=1):
+            results[futures[future]] = future.result()
+            if progress:
+                progress(done)
+    return results
 
 
 @dataclass(frozen=True, eq=False)
@@ -291,33 +341,16 @@ def run_trials(
 ) -> Trials:
     """Run ``trials`` independent trials on ``workers`` threads (default: all cores).
 
-    The compiled kernel releases the GIL, so threads run trials truly in
-    parallel; each trial has its own stream, so the results are
-    bit-identical whatever ``workers`` is. ``progress(done)`` is called
-    after each finished trial.
+    Each trial has its own stream, so the results are bit-identical whatever
+    ``workers`` is (see :func:`map_trials`).
     """
     check_int("trials", trials, minimum=1)
     check_int("seed", seed, minimum=0)
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    check_int("workers", workers, minimum=1)
     run = RunParams() if run is None else run
     begin = time.perf_counter()
 
     def one(i: int) -> TrialResult:
         return run_trial(params, run, seed=seed, trial=i)
 
-    results: list[TrialResult | None] = [None] * trials
-    if workers == 1 or trials == 1:
-        for i in range(trials):
-            results[i] = one(i)
-            if progress:
-                progress(i + 1)
-    else:
-        with ThreadPoolExecutor(max_workers=min(workers, trials)) as pool:
-            futures = {pool.submit(one, i): i for i in range(trials)}
-            for done, future in enumerate(as_completed(futures), start=1):
-                results[futures[future]] = future.result()
-                if progress:
-                    progress(done)
-    finished = tuple(r for r in results if r is not None)
-    return Trials(params, run, seed, finished, time.perf_counter() - begin)
+    results = map_trials(one, trials, workers, progress)
+    return Trials(params, run, seed, tuple(results), time.perf_counter() - begin)

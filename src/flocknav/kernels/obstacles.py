@@ -1,0 +1,83 @@
+"""Compiled obstacle geometry: signed distance, tangent and avoidance heading.
+
+Every obstacle is a kind code and four numbers:
+
+* ``HALF_PLANE``: ``(px, py, nx, ny)``, a point of the boundary and the unit
+  normal pointing into free space; the obstacle is ``(p - P) . n < 0``.
+* ``DISC``: ``(cx, cy, R, 0)``; the obstacle is ``|p - c| < R``.
+* ``SEGMENT``: ``(ax, ay, bx, by)``; a thin wall with no inside.
+
+The signed distance is positive in free space and negative inside.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+HALF_PLANE = 0
+DISC = 1
+SEGMENT = 2
+
+
+@njit(cache=True, nogil=True)
+def signed_distance(kind, g, x, y):
+    """Distance from ``(x, y)`` to the obstacle's boundary, negative inside."""
+    if kind == HALF_PLANE:
+        return (x - g[0]) * g[2] + (y - g[1]) * g[3]
+    if kind == DISC:
+        return math.hypot(x - g[0], y - g[1]) - g[2]
+    ex = g[2] - g[0]
+    ey = g[3] - g[1]
+    t = ((x - g[0]) * ex + (y - g[1]) * ey) / (ex * ex + ey * ey)
+    t = min(max(t, 0.0), 1.0)
+    return math.hypot(x - g[0] - t * ex, y - g[1] - t * ey)
+
+
+@njit(cache=True, nogil=True)
+def tangent(kind, g, x, y):
+    """A unit vector along the boundary at the point nearest ``(x, y)``."""
+    if kind == HALF_PLANE:
+        return -g[3], g[2]
+    if kind == DISC:
+        dx = x - g[0]
+        dy = y - g[1]
+        norm = math.hypot(dx, dy)
+        if norm == 0.0:
+            return 1.0, 0.0
+        return -dy / norm, dx / norm
+    ex = g[2] - g[0]
+    ey = g[3] - g[1]
+    norm = math.hypot(ex, ey)
+    return ex / norm, ey / norm
+
+
+@njit(cache=True, nogil=True)
+def avoidance_heading(kind, g, fixed, x, y, u, v):
+    """The heading a drone at ``(x, y)`` flying ``(u, v)`` takes to avoid the obstacle.
+
+    ``fixed`` (not NaN) is used as it is (the paper's wall: pi/2). Otherwise
+    the drone turns along the boundary, in the sense closer to its heading
+    (counter-clockwise on a tie).
+    """
+    if not math.isnan(fixed):
+        return fixed
+    tx, ty = tangent(kind, g, x, y)
+    if tx * u + ty * v < 0.0:
+        tx = -tx
+        ty = -ty
+    return math.atan2(ty, tx)
+
+
+@njit(cache=True, nogil=True)
+def crosses(kind, g, x0, y0, x1, y1):
+    """Whether the move from ``(x0, y0)`` to ``(x1, y1)`` ends inside or crosses the obstacle."""
+    if kind != SEGMENT:
+        return signed_distance(kind, g, x1, y1) < 0.0
+    # Proper or touching intersection of two segments.
+    d1 = (g[2] - g[0]) * (y0 - g[1]) - (g[3] - g[1]) * (x0 - g[0])
+    d2 = (g[2] - g[0]) * (y1 - g[1]) - (g[3] - g[1]) * (x1 - g[0])
+    d3 = (x1 - x0) * (g[1] - y0) - (y1 - y0) * (g[0] - x0)
+    d4 = (x1 - x0) * (g[3] - y0) - (y1 - y0) * (g[2] - x0)
+    return d1 * d2 < 0.0 and d3 * d4 < 0.0

@@ -1,0 +1,456 @@
+"""Flocking navigation and obstacle avoidance (SPEC sections 5-7, paper 3.2-3.3, 4.3).
+
+Only the informed drones know the path; the others follow by alignment
+(eq. 11 with the layer weights), attraction (eq. 16) and repulsion
+(eq. 17), with the speed capped at v_max (eq. 18-19). Drones that detect an
+obstacle take over as alpha drones when layer regulation is on.
+
+>>> from flocknav.navigation import FlockingParams, avoidance_scenario, run_flight
+>>> on = run_flight(FlockingParams(), avoidance_scenario(), seed=0)
+>>> off = run_flight(FlockingParams(regulation=False), avoidance_scenario(), seed=0)
+>>> on.closest_approach[0] > 0, on.dis[0] > off.dis[0]
+(True, True)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, fields
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from flocknav.params import BOUNDARIES, check_choice, check_int, check_real
+from flocknav.scenarios.obstacles import Disc, HalfPlane, Obstacle, Segment, encode, wall
+from flocknav.scenarios.paths import ConstantHeading, Path, Waypoints, rectangle
+from flocknav.simulate import Recording, map_trials, trial_seed
+from flocknav.state import wrap_angle
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+
+@dataclass(frozen=True)
+class FlockingParams:
+    """The WVEM-based flocking algorithm (eq. 16-19), with the paper's defaults.
+
+    Attributes:
+        agents: number of drones N.
+        speed: v0, the speed of the alignment term and of alpha drones.
+        radius: interaction radius r: layers (eq. 7) and the follower graph.
+        noise: eta; heading noise uniform on [-eta/2, eta/2].
+        k_alpha, k_beta, k_gamma: layer weights (eq. 10).
+        c_align, r_align: alignment coefficient and radius (r_align None: r).
+        c_rep, r_rep: repulsion coefficient and range (eq. 17).
+        c_att, r_att: attraction coefficient and range (eq. 16), r_rep < r_att.
+        v_max: speed cap of eq. 19.
+        regulation: layer regulation on (a drone that detects an obstacle
+            becomes alpha) or off (it keeps its layer and only takes the
+            avoidance heading as its alignment heading).
+        informed: number of drones that know the path (drones 0 .. informed-1).
+        boundary: ``open`` plane (the paper) or ``periodic`` box of side ``box``.
+    """
+
+    agents: int = 15
+    speed: float = 0.1
+    radius: float = 1.0
+    noise: float = 0.1
+    k_alpha: float = 50.0
+    k_beta: float = 16.0
+    k_gamma: float = 1.0
+    c_align: float = 1.0
+    r_align: float | None = None
+    c_rep: float = 0.05
+    r_rep: float = 0.7
+    c_att: float = 0.001
+    r_att: float = 1.0
+    v_max: float = 0.1
+    regulation: bool = True
+    informed: int = 1
+    boundary: str = "open"
+    box: float | None = None
+
+    def __post_init__(self) -> None:
+        check_int("agents", self.agents, minimum=1)
+        check_int("informed", self.informed, minimum=0)
+        if self.informed > self.agents:
+            raise ValueError(f"informed: got {self.informed}, must be <= agents ({self.agents})")
+        for name in ("speed", "noise", "c_align", "c_rep", "c_att"):
+            check_real(name, getattr(self, name), ge=0.0)
+        for name in ("radius", "k_alpha", "k_beta", "k_gamma", "r_rep", "r_att", "v_max"):
+            check_real(name, getattr(self, name), gt=0.0)
+        if self.r_align is not None:
+            check_real("r_align", self.r_align, gt=0.0)
+        if self.r_rep >= self.r_att:
+            raise ValueError(f"r_rep: got {self.r_rep}, must be < r_att ({self.r_att})")
+        if not isinstance(self.regulation, bool):
+            raise ValueError(f"regulation: got {self.regulation!r}, must be true or false")
+        check_choice("boundary", self.boundary, BOUNDARIES)
+        if self.boundary == "periodic":
+            if self.box is None:
+                raise ValueError("box: got None, a periodic boundary needs the box side")
+            check_real("box", self.box, gt=0.0)
+        elif self.box is not None:
+            raise ValueError(f"box: got {self.box}, the open plane has no box (boundary 'open')")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type == "float" or (f.type == "float | None" and value is not None):
+                object.__setattr__(self, f.name, float(value))
+
+    @property
+    def alignment_radius(self) -> float:
+        return self.radius if self.r_align is None else self.r_align
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What the flock flies: path, obstacles, start and length (SPEC 8 items 5-6).
+
+    Attributes:
+        path: what the informed drones follow.
+        obstacles: any number of obstacles.
+        informed_start: where the informed drones start.
+        start_region: ``(x0, y0, x1, y1)``: the others start uniform in it.
+        start_heading: every drone's initial heading, or None for uniform on
+            [0, 2 pi).
+        max_steps: at most this many steps.
+        laps: stop after this many laps of a closed path (at the end of an
+            open one when > 0); 0 flies ``max_steps`` steps.
+        safety: two drones closer than this count as a collision.
+        t_dis: Dis (eq. 24) averages the last ``t_dis`` steps.
+    """
+
+    path: Path = rectangle()
+    obstacles: tuple[Obstacle, ...] = ()
+    informed_start: tuple[float, float] = (0.9585, 0.9585)
+    start_region: tuple[float, float, float, float] = (0.0, 0.0, 1.917, 1.917)
+    start_heading: float | None = None
+    max_steps: int = 5000
+    laps: int = 1
+    safety: float = 0.1
+    t_dis: int = 20
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.path, ConstantHeading | Waypoints):
+            raise ValueError(f"path: got {self.path!r}, must be ConstantHeading or Waypoints")
+        obstacles = tuple(self.obstacles)
+        for o in obstacles:
+            if not isinstance(o, HalfPlane | Disc | Segment):
+                raise ValueError(f"obstacles: got {o!r}, must be HalfPlane, Disc or Segment")
+        object.__setattr__(self, "obstacles", obstacles)
+        sx, sy = (float(c) for c in self.informed_start)
+        for name, c in (("informed_start", sx), ("informed_start", sy)):
+            check_real(name, c)
+        object.__setattr__(self, "informed_start", (sx, sy))
+        region = tuple(float(c) for c in self.start_region)
+        if len(region) != 4 or not all(math.isfinite(c) for c in region):
+            raise ValueError(f"start_region: got {self.start_region}, must be 4 finite numbers")
+        if not (region[2] > region[0] and region[3] > region[1]):
+            raise ValueError(f"start_region: got {region}, must be (x0, y0, x1, y1), x1 > x0, y1 > y0")
+        object.__setattr__(self, "start_region", region)
+        if self.start_heading is not None:
+            check_real("start_heading", self.start_heading)
+        check_int("max_steps", self.max_steps, minimum=0)
+        check_int("laps", self.laps, minimum=0)
+        check_real("safety", self.safety, ge=0.0)
+        check_int("t_dis", self.t_dis, minimum=1)
+        for k, o in enumerate(obstacles):
+            if _region_overlaps(region, o):
+                raise ValueError(
+                    f"start_region: {region} overlaps obstacles[{k}] ({type(o).__name__}); "
+                    "drones must start in free space"
+                )
+            if float(o.distance(np.array([self.informed_start]))[0]) < 0:
+                raise ValueError(f"informed_start: {self.informed_start} is inside obstacles[{k}]")
+
+
+def _region_overlaps(region: tuple[float, ...], o: Obstacle) -> bool:
+    x0, y0, x1, y1 = region
+    corners = np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+    if isinstance(o, HalfPlane):
+        return bool((o.distance(corners) < 0).any())
+    if isinstance(o, Disc):
+        cx = min(max(o.center[0], x0), x1)
+        cy = min(max(o.center[1], y0), y1)
+        return math.hypot(cx - o.center[0], cy - o.center[1]) < o.radius
+    # A segment overlaps the rectangle when an end is inside or it crosses an edge.
+    ends = np.array([o.a, o.b])
+    inside = (ends[:, 0] > x0) & (ends[:, 0] < x1) & (ends[:, 1] > y0) & (ends[:, 1] < y1)
+    if inside.any():
+        return True
+    from flocknav.kernels.obstacles import crosses
+
+    g = np.array(o.geometry())
+    edges = [*zip(corners, np.roll(corners, -1, axis=0), strict=True)]
+    return any(crosses(2, g, p[0], p[1], q[0], q[1]) for p, q in edges)
+
+
+def navigation_scenario() -> Scenario:
+    """SPEC 8 item 5: one lap of the 20 x 10 rectangle, uniform start headings."""
+    return Scenario()
+
+
+def avoidance_scenario() -> Scenario:
+    """SPEC 8 item 6: the wall x = 13, informed drone flying east, 300 steps."""
+    return Scenario(
+        path=ConstantHeading(0.0),
+        obstacles=(wall(13.0, detection=1.0, heading=math.pi / 2),),
+        informed_start=(0.0959, 0.0959),
+        start_heading=0.0,
+        max_steps=300,
+        laps=0,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class FlightSeries:
+    """Per-step measurements of a flight, steps 0 .. last.
+
+    Attributes:
+        layer_counts: int64 (K, 3), drones in layers alpha, beta, gamma.
+        waypoint: int64 (K,), the first informed drone's current waypoint
+            (-1 without informed drones; 0 for a constant heading).
+        cross_track: float64 (K,), distance of the flock's centroid to the path.
+        obstacle_distance: float64 (K, M), mean signed distance of the
+            drones to each obstacle.
+    """
+
+    layer_counts: np.ndarray
+    waypoint: np.ndarray
+    cross_track: np.ndarray
+    obstacle_distance: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class FlightResult:
+    """The outcome of one flight (SPEC section 7).
+
+    Attributes:
+        trial, seed: the stream (see :func:`flocknav.trial_seed`).
+        steps: the last step simulated.
+        followers: non-informed drones in the informed drone's connected
+            component of the interaction graph (edges d <= r) at the end.
+        following: bool (N,), the drones in that component (informed ones included).
+        dis: per obstacle, Dis of eq. 24: the mean signed distance of all
+            drones over the last t_dis steps (x_obs - x_i for the paper's wall).
+        closest_approach: per obstacle, the minimum signed distance of any
+            drone over the run (> 0: nobody reached it).
+        obstacle_collisions: drone moves that ended inside (or crossed) an obstacle.
+        drone_collisions: pair-steps with two drones closer than ``safety``.
+        min_distance: the smallest distance between two drones over the run
+            (pairs within max(r, r_align, r_att, safety); inf if none came closer).
+        positions, headings: the final state, (N, 2) and (N,).
+        series: per-step measurements; recording: snapshots when asked for.
+    """
+
+    trial: int
+    seed: int
+    steps: int
+    followers: int
+    following: np.ndarray
+    dis: tuple[float, ...]
+    closest_approach: tuple[float, ...]
+    obstacle_collisions: int
+    drone_collisions: int
+    min_distance: float
+    positions: np.ndarray
+    headings: np.ndarray
+    series: FlightSeries
+    recording: Recording | None = None
+
+    @property
+    def crossed(self) -> bool:
+        """Whether any drone ever reached or crossed an obstacle."""
+        return self.obstacle_collisions > 0 or any(c < 0 for c in self.closest_approach)
+
+
+def initial_flock(
+    params: FlockingParams, scenario: Scenario, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N, 2) and headings (N,) at step 0.
+
+    Draws x then y of every drone uniform in the start region, then (unless
+    ``start_heading`` is set) every heading uniform on [0, 2 pi); the
+    informed drones are then put at ``informed_start``.
+    """
+    n = params.agents
+    x0, y0, x1, y1 = scenario.start_region
+    pos = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
+    if scenario.start_heading is None:
+        theta = wrap_angle(rng.uniform(0.0, 2 * math.pi, n))
+    else:
+        theta = np.full(n, float(wrap_angle(np.array(scenario.start_heading))))
+    pos[: params.informed] = scenario.informed_start
+    return pos, theta
+
+
+def _component(positions: np.ndarray, radius: float, box: float | None, roots: np.ndarray) -> np.ndarray:
+    from flocknav.neighbours import neighbours
+
+    offsets, indices = neighbours(positions, radius, box)
+    seen = np.zeros(positions.shape[0], bool)
+    stack = [int(i) for i in np.flatnonzero(roots)]
+    seen[stack] = True
+    while stack:
+        i = stack.pop()
+        for j in indices[offsets[i] : offsets[i + 1]]:
+            if not seen[j]:
+                seen[j] = True
+                stack.append(int(j))
+    return seen
+
+
+def run_flight(
+    params: FlockingParams,
+    scenario: Scenario | None = None,
+    *,
+    seed: int = 0,
+    trial: int = 0,
+    record_every: int = 0,
+) -> FlightResult:
+    """Fly one trial of ``scenario`` (default: the paper's navigation lap)."""
+    from flocknav.kernels.flocking import run_flocking
+
+    scenario = navigation_scenario() if scenario is None else scenario
+    check_int("record_every", record_every, minimum=0)
+    rng = np.random.default_rng(trial_seed(seed, trial))
+    pos, theta = initial_flock(params, scenario, rng)
+    n = params.agents
+    x = pos[:, 0].copy()
+    y = pos[:, 1].copy()
+    knows = np.arange(n) < params.informed
+    box = params.box if params.boundary == "periodic" and params.box else 0.0
+    path = scenario.path
+    if isinstance(path, Waypoints):
+        wp, closed, heading = path.array, path.closed, math.nan
+    else:
+        wp, closed, heading = np.zeros((1, 2)), False, path.heading
+    kinds, geom, detect, fixed = encode(scenario.obstacles)
+    m = len(scenario.obstacles)
+    k_cap = scenario.max_steps + 1
+    counts = np.zeros((k_cap, 3), np.int64)
+    waypoint = np.zeros(k_cap, np.int64)
+    track = np.zeros(k_cap)
+    mean_distance = np.zeros((k_cap, m))
+    closest = np.zeros(m)
+    totals = np.zeros(3)
+    snaps = scenario.max_steps // record_every + 1 if record_every else 0
+    snap = [np.zeros((snaps, n)) for _ in range(3)]
+    snap_layer = np.zeros((snaps, n), np.int8)
+    snap_flag = np.zeros((snaps, n), np.int8)
+    coefficients = np.array(
+        [params.c_align, params.alignment_radius, params.c_rep, params.r_rep, params.c_att,
+         params.r_att, params.v_max]
+    )  # fmt: skip
+    last = run_flocking(
+        x, y, theta, knows, box, params.radius, params.speed, params.noise,
+        np.array([0.0, params.k_alpha, params.k_beta, params.k_gamma]), coefficients,
+        params.regulation, wp, closed, heading, scenario.laps, kinds, geom, detect, fixed,
+        scenario.safety, scenario.max_steps, rng, counts, waypoint, track, mean_distance,
+        closest, totals, record_every, snap[0], snap[1], snap[2], snap_layer, snap_flag,
+    )  # fmt: skip
+    end = last + 1
+    final = np.column_stack([x, y])
+    following = _component(final, params.radius, box or None, knows)
+    dis = tuple(float(v) for v in mean_distance[max(0, end - scenario.t_dis) : end].mean(axis=0))
+    recording = None
+    if record_every:
+        taken = last // record_every + 1
+        recording = Recording(
+            np.arange(taken) * record_every,
+            np.stack([snap[0][:taken], snap[1][:taken]], axis=-1),
+            snap[2][:taken],
+            snap_layer[:taken],
+            snap_flag[:taken],
+        )
+    return FlightResult(
+        trial=trial,
+        seed=seed,
+        steps=int(last),
+        followers=int((following & ~knows).sum()),
+        following=following,
+        dis=dis if m else (),
+        closest_approach=tuple(float(c) for c in closest),
+        obstacle_collisions=int(totals[2]),
+        drone_collisions=int(totals[1]),
+        min_distance=float(totals[0]),
+        positions=final,
+        headings=theta,
+        series=FlightSeries(counts[:end], waypoint[:end], track[:end], mean_distance[:end]),
+        recording=recording,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Flights:
+    """Many flights of one set-up, in trial order."""
+
+    params: FlockingParams
+    scenario: Scenario
+    seed: int
+    results: tuple[FlightResult, ...]
+    seconds: float
+
+    def summary(self) -> dict[str, Any]:
+        """Followers (mean, min, max) and, with obstacles, Dis and the closest approach."""
+        followers = np.array([r.followers for r in self.results])
+        out: dict[str, Any] = {
+            "trials": len(self.results),
+            "agents": self.params.agents,
+            "regulation": self.params.regulation,
+            "followers_mean": float(followers.mean()),
+            "followers_min": int(followers.min()),
+            "followers_max": int(followers.max()),
+            "min_distance": min(r.min_distance for r in self.results),
+            "drone_collisions": sum(r.drone_collisions for r in self.results),
+        }
+        if self.scenario.obstacles:
+            out["dis_mean"] = float(np.mean([r.dis[0] for r in self.results]))
+            out["closest_approach_min"] = min(r.closest_approach[0] for r in self.results)
+            out["crossed"] = sum(r.crossed for r in self.results)
+            out["collisions"] = sum(r.obstacle_collisions for r in self.results)
+        out["seconds"] = self.seconds
+        return out
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per flight: stream, outcome and every model parameter."""
+        import pandas as pd
+
+        rows = pd.DataFrame(
+            {
+                "trial": [r.trial for r in self.results],
+                "seed": self.seed,
+                "steps": [r.steps for r in self.results],
+                "followers": [r.followers for r in self.results],
+                "min_distance": [r.min_distance for r in self.results],
+                "drone_collisions": [r.drone_collisions for r in self.results],
+                "obstacle_collisions": [r.obstacle_collisions for r in self.results],
+            }
+        )
+        for k in range(len(self.scenario.obstacles)):
+            rows[f"dis_{k}"] = [r.dis[k] for r in self.results]
+            rows[f"closest_approach_{k}"] = [r.closest_approach[k] for r in self.results]
+        for name, value in asdict(self.params).items():
+            rows[name] = value
+        return rows
+
+
+def run_flights(
+    params: FlockingParams,
+    scenario: Scenario | None = None,
+    *,
+    trials: int = 10,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Flights:
+    """``trials`` independent flights on ``workers`` threads; identical whatever ``workers``."""
+    check_int("seed", seed, minimum=0)
+    scenario = navigation_scenario() if scenario is None else scenario
+    begin = time.perf_counter()
+    results = map_trials(
+        lambda i: run_flight(params, scenario, seed=seed, trial=i), trials, workers, progress
+    )
+    return Flights(params, scenario, seed, tuple(results), time.perf_counter() - begin)
