@@ -58,6 +58,7 @@ QUICK_MAX_N = 5_000
 NUMPY_MAX_N = 5_000
 NUMPY_BYTES_PER_PAIR = 40  # peak of the O(N^2) step: ~5 float64 N x N arrays
 KDTREE_MAX_STEP_S = 20.0
+KERNEL_FIRST_AGENT_STEPS = 1_000_000  # size of the kernel's first calibration run
 # From this N on, a measurement is only a few kernel steps, so the kernel's
 # once-per-call cost (allocation, the first sort by cell) shows; below, it is
 # lost in thousands of steps and the "steady" estimate would be noise.
@@ -402,7 +403,7 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
     for n in sizes:
         flock = paper_flock(n)
         print(f"  N = {n:,} ...", end="", flush=True)
-        first = max(1, 1_000_000 // n)
+        first = max(1, KERNEL_FIRST_AGENT_STEPS // n)
         fn = measure(kernel_run, flock, target_s, repeats, first, steady=n >= STEADY_MIN_N)
         need = NUMPY_BYTES_PER_PAIR * n * n
         if n > NUMPY_MAX_N or need > memory // 2:
@@ -505,7 +506,10 @@ def workload(trials: int, repeats: int) -> list[str]:
     )
     lines.append(f"  identical k_con arrays for 1 and 2 workers: {'yes' if same else 'NO'}")
     if cores[2] < 1.5:
-        lines.append("  (2 workers kept under 1.5 cores busy: other jobs are sharing the CPUs)")
+        lines.append(
+            "  (2 workers kept under 1.5 cores busy: other jobs share the CPUs, and with"
+            " sched_autogroup each session gets an equal share)"
+        )
     return lines
 
 

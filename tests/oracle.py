@@ -124,3 +124,69 @@ def consistency_degree(theta: np.ndarray, alpha: np.ndarray, reference: float | 
 
 def polarisation(theta: np.ndarray) -> float:
     return float(np.hypot(np.cos(theta).sum(), np.sin(theta).sum()) / theta.shape[0])
+
+
+def flocking_step(
+    x,
+    y,
+    theta,
+    knows,
+    detects,
+    avoid,
+    demanded,
+    box,
+    radius,
+    speed,
+    weights,
+    coefficients,
+    regulation,
+    dtheta,
+):
+    """One step of the flocking algorithm (SPEC section 5, eq. 16-19), O(N^2).
+
+    ``detects`` and ``avoid`` are each drone's obstacle detection and
+    avoidance heading; ``demanded`` the path heading of the drones that know
+    the path. Returns (x, y, theta) at k+1.
+    """
+    c_align, r_align, c_rep, r_rep, c_att, r_att, v_max = coefficients
+    alpha = knows | (detects if regulation else False)
+    demanded = np.where(detects, avoid, demanded)
+    layer = layers(x, y, alpha, box, radius)
+    c = np.array([0.0, *weights])[layer]
+    dx, dy = displacements(x, y, box)  # x_j - x_i
+    d = np.hypot(dx, dy)
+    seen = (d > 0) & (d <= r_align)
+    s_sum = (seen * (c * np.sin(theta))[None, :]).sum(axis=1)
+    c_sum = (seen * (c * np.cos(theta))[None, :]).sum(axis=1)
+    lone = (s_sum == 0) & (c_sum == 0)
+    t_align = np.where(lone, theta, np.arctan2(s_sum, c_sum))
+    t_align = np.where(detects & ~alpha, avoid, t_align)
+    t_align = wrap_angle(t_align + dtheta)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = np.where(d > 0, -dx / d, 0.0)  # x_ij / d_ij, pointing from j to i
+        uy = np.where(d > 0, -dy / d, 0.0)
+    rep = (d > 0) & (d <= r_rep)
+    att = (d > r_rep) & (d <= r_att)
+    f_rep = np.where(rep, (r_rep - d) / r_rep, 0.0)
+    f_att = np.where(att, (r_rep - d) / (r_att - r_rep), 0.0)
+    vx = (
+        c_align * speed * np.cos(t_align)
+        + c_rep * (f_rep * ux).sum(1)
+        + c_att * (f_att * ux).sum(1)
+    )
+    vy = (
+        c_align * speed * np.sin(t_align)
+        + c_rep * (f_rep * uy).sum(1)
+        + c_att * (f_att * uy).sum(1)
+    )
+    norm = np.hypot(vx, vy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(norm > 0, np.minimum(norm, v_max) / norm, 0.0)
+    vx, vy = vx * scale, vy * scale
+    new = np.where(norm > 0, np.arctan2(vy, vx), theta)
+    t_alpha = wrap_angle(demanded + dtheta)
+    cap = min(speed, v_max)
+    vx = np.where(alpha, cap * np.cos(t_alpha), vx)
+    vy = np.where(alpha, cap * np.sin(t_alpha), vy)
+    new = np.where(alpha, t_alpha, new)
+    return wrap_position(x + vx, box), wrap_position(y + vy, box), new

@@ -125,3 +125,60 @@ def test_console_script_is_installed():
     assert done.returncode == 2 and done.stderr.strip() == (
         "error: agents: got 0, must be an integer >= 1"
     )
+
+
+def test_navigate_json_keys_and_table(tmp_path):
+    out = tmp_path / "flights.csv"
+    result = invoke("navigate", "--trials", "3", "--json", "--quiet", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    s = json.loads(result.stdout)
+    assert {"trials", "followers_mean", "followers_min", "followers_max", "agents"} <= set(s)
+    assert s["trials"] == 3 and s["agents"] == 15 and 0 <= s["followers_min"] <= 14
+    assert len(pd.read_csv(out)) == 3
+
+
+@pytest.mark.parametrize("flag", ["--regulation", "--no-regulation"])
+def test_avoid_json_keys(flag):
+    result = invoke("avoid", flag, "--trials", "2", "--json", "--quiet")
+    assert result.exit_code == 0, result.output
+    s = json.loads(result.stdout)
+    assert {"trials", "dis_mean", "closest_approach_min", "crossed", "collisions"} <= set(s)
+    assert s["regulation"] is (flag == "--regulation")
+
+
+def test_flight_commands_print_their_figures():
+    result = invoke("navigate", "--trials", "2", "--quiet")
+    assert result.exit_code == 0 and "followers        mean" in result.output
+    result = invoke("avoid", "--trials", "2", "--quiet")
+    assert result.exit_code == 0 and "Dis (eq. 24)" in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["navigate", "--r-rep", "1.5"], "r_rep: got 1.5, must be < r_att (1.0)"),
+        (["navigate", "--c-att", "-1"], "c_att: got -1.0"),
+        (["navigate", "--width", "0"], "width: got 0.0"),
+        (["navigate", "--trials", "0"], "trials: got 0"),
+        (["avoid", "--wall", "1"], "start_region: (0.0, 0.0, 1.917, 1.917) overlaps"),
+        (["avoid", "--detection", "0"], "obstacle.detection: got 0.0"),
+        (["avoid", "--v-max", "nan"], "v_max: got nan"),
+        (["avoid", "--out", "x.json"], "out: got 'x.json'"),
+    ],
+)
+def test_flight_commands_refuse_bad_input(args, message):
+    result = invoke(*args)
+    assert result.exit_code == 2
+    assert result.stderr.strip().startswith(f"error: {message}"), result.stderr
+
+
+def test_flight_config_file(tmp_path):
+    cfg = tmp_path / "fly.toml"
+    cfg.write_text("k_beta = 1\ntrials = 2\nregulation = false\n")
+    result = invoke("avoid", "--config", str(cfg), "--json", "--quiet")
+    assert result.exit_code == 0, result.output
+    s = json.loads(result.stdout)
+    assert s["trials"] == 2 and s["regulation"] is False
+    cfg.write_text("wall = 13\nlaps = 2\n")
+    result = invoke("avoid", "--config", str(cfg))
+    assert result.exit_code == 2 and "unknown key 'laps'" in result.stderr

@@ -11,12 +11,14 @@ import json
 import math
 import os
 import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from flocknav.params import PAPER_DENSITY, AlignmentParams, RunParams, box_for_density
+from flocknav.params import PAPER_DENSITY, AlignmentParams, RunParams, box_for_density, check_int
 
 app = typer.Typer(
     add_completion=False,
@@ -79,6 +81,27 @@ def write_table(frame: Any, out: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def _merge(options: dict[str, Any], config: Path | None, keys: dict[str, type]) -> dict[str, Any]:
+    """The options given on the command line, over those of the config file."""
+    from flocknav.config import load_config
+
+    given = {k: v for k, v in options.items() if k in keys and v is not None}
+    return {**(load_config(config, keys) if config else {}), **given}
+
+
+def _batch(merged: dict[str, Any], trials: int) -> dict[str, Any]:
+    """Pop trials, seed and workers (with their defaults) and check them."""
+    batch = {
+        "trials": merged.pop("trials", trials),
+        "seed": merged.pop("seed", 0),
+        "workers": merged.pop("workers", os.cpu_count() or 1),
+    }
+    check_int("trials", batch["trials"], minimum=1)
+    check_int("seed", batch["seed"], minimum=0)
+    check_int("workers", batch["workers"], minimum=1)
+    return batch
+
+
 def resolve_align(
     options: dict[str, Any], config: Path | None
 ) -> tuple[AlignmentParams, RunParams, dict[str, Any]]:
@@ -86,10 +109,7 @@ def resolve_align(
 
     Returns ``(params, run, batch)`` with batch = trials, seed, workers.
     """
-    from flocknav.config import load_config
-
-    given = {k: v for k, v in options.items() if v is not None}
-    merged = {**(load_config(config, ALIGN_KEYS) if config else {}), **given}
+    merged = _merge(options, config, ALIGN_KEYS)
     model = merged.pop("model", "wvem")
     density = merged.pop("density", None)
     if "box" in merged and density is not None:
@@ -97,18 +117,9 @@ def resolve_align(
     agents = merged.get("agents", AlignmentParams.agents)
     if "box" not in merged:
         merged["box"] = box_for_density(agents, PAPER_DENSITY if density is None else density)
-    batch: dict[str, Any] = {k: merged.pop(k) for k in ("trials", "seed", "workers") if k in merged}
+    batch = _batch(merged, trials=100)
     run = RunParams(**{k: merged.pop(k) for k in _RUN_KEYS if k in merged})
-    params = AlignmentParams.for_model(model, **merged)
-    batch.setdefault("trials", 100)
-    batch.setdefault("seed", 0)
-    batch.setdefault("workers", os.cpu_count() or 1)
-    from flocknav.params import check_int
-
-    check_int("trials", batch["trials"], minimum=1)
-    check_int("seed", batch["seed"], minimum=0)
-    check_int("workers", batch["workers"], minimum=1)
-    return params, run, batch
+    return AlignmentParams.for_model(model, **merged), run, batch
 
 
 def _format(value: float | None, digits: int = 2) -> str:
@@ -214,32 +225,39 @@ def align(
 
     from flocknav.simulate import run_trials
 
-    bar = None
-    if not quiet and sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=batch["trials"], unit="trial", desc=params.model, file=sys.stderr)
-    try:
-        result = run_trials(
-            params,
-            run,
-            trials=batch["trials"],
-            seed=batch["seed"],
-            workers=batch["workers"],
-            progress=(lambda done: bar.update(done - bar.n)) if bar else None,
-        )
-    finally:
-        if bar:
-            bar.close()
+    with _progress(batch["trials"], params.model, quiet) as progress:
+        result = run_trials(params, run, progress=progress, **batch)
     summary = result.summary()
+    _emit(summary, result.to_frame(), out, as_json, lambda: _report(summary, params, batch))
+
+
+@contextmanager
+def _progress(total: int, desc: str, quiet: bool) -> Iterator[Callable[[int], None] | None]:
+    """A tqdm bar on stderr (only on a terminal and unless quiet), as a progress callback."""
+    if quiet or not sys.stderr.isatty():
+        yield None
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="trial", desc=desc, file=sys.stderr)
+    try:
+        yield lambda done: bar.update(done - bar.n)
+    finally:
+        bar.close()
+
+
+def _emit(
+    summary: dict[str, Any], frame: Any, out: Path | None, as_json: bool, text: Callable[[], str]
+) -> None:
+    """Write the table (if asked), then print the summary as JSON or text."""
     if out is not None:
-        write_table(result.to_frame(), out)
+        write_table(frame, out)
     if as_json:
         typer.echo(json.dumps({k: _json_number(v) for k, v in summary.items()}))
-    else:
-        typer.echo(_report(summary, params, batch))
-        if out is not None:
-            typer.echo(f"  trials written   {out}")
+        return
+    typer.echo(text())
+    if out is not None:
+        typer.echo(f"  trials written   {out}")
 
 
 def _json_number(value: Any) -> Any:
@@ -250,3 +268,267 @@ def _json_number(value: Any) -> Any:
 
 def main() -> None:
     app()
+
+
+# Options shared by `navigate` and `avoid` (the flocking model, SPEC section 5).
+FLOCK_KEYS: dict[str, type] = {
+    "agents": int,
+    "speed": float,
+    "radius": float,
+    "noise": float,
+    "k_alpha": float,
+    "k_beta": float,
+    "k_gamma": float,
+    "c_align": float,
+    "r_align": float,
+    "c_rep": float,
+    "r_rep": float,
+    "c_att": float,
+    "r_att": float,
+    "v_max": float,
+    "informed": int,
+    "regulation": bool,
+    "max_steps": int,
+    "safety": float,
+    "trials": int,
+    "seed": int,
+    "workers": int,
+}
+NAVIGATE_KEYS = {**FLOCK_KEYS, "width": float, "height": float, "laps": int}
+AVOID_KEYS = {**FLOCK_KEYS, "wall": float, "detection": float, "avoid_heading": float, "t_dis": int}
+_SCENARIO_KEYS = ("max_steps", "safety", "laps", "t_dis")
+
+
+def _flock_options(merged: dict[str, Any], scenario_defaults: Any) -> tuple[Any, dict[str, Any]]:
+    from dataclasses import replace
+
+    from flocknav.navigation import FlockingParams
+
+    batch = _batch(merged, trials=10)
+    scenario = replace(
+        scenario_defaults, **{k: merged.pop(k) for k in _SCENARIO_KEYS if k in merged}
+    )
+    return FlockingParams(**merged), {**batch, "scenario": scenario}
+
+
+def _flight_header(command: str, params: Any, batch: dict[str, Any]) -> list[str]:
+    return [
+        f"flocknav {command}: N = {params.agents}  v0 = {params.speed:g}  r = {params.radius:g}  "
+        f"eta = {params.noise:g}  k_alpha = {params.k_alpha:g}  k_beta = {params.k_beta:g}  "
+        f"regulation {'on' if params.regulation else 'off'}",
+        f"  trials           {batch['trials']} (seed {batch['seed']}, {batch['workers']} worker"
+        f"{'s' if batch['workers'] > 1 else ''})",
+    ]
+
+
+@app.command()
+def navigate(
+    agents: Annotated[int | None, typer.Option(help="Number of drones N [default: 15]")] = None,
+    speed: Annotated[float | None, typer.Option(help="Speed v0 [default: 0.1]")] = None,
+    radius: Annotated[float | None, typer.Option(help="Interaction radius r [default: 1]")] = None,
+    noise: Annotated[float | None, typer.Option(help="Noise intensity eta [default: 0.1]")] = None,
+    k_alpha: Annotated[
+        float | None, typer.Option(help="Weight of alpha drones [default: 50]")
+    ] = None,
+    k_beta: Annotated[
+        float | None, typer.Option(help="Weight of beta drones [default: 16]")
+    ] = None,
+    k_gamma: Annotated[
+        float | None, typer.Option(help="Weight of gamma drones [default: 1]")
+    ] = None,
+    c_align: Annotated[
+        float | None, typer.Option(help="Alignment coefficient [default: 1]")
+    ] = None,
+    r_align: Annotated[float | None, typer.Option(help="Alignment radius [default: r]")] = None,
+    c_rep: Annotated[
+        float | None, typer.Option(help="Repulsion coefficient [default: 0.05]")
+    ] = None,
+    r_rep: Annotated[float | None, typer.Option(help="Repulsion range [default: 0.7]")] = None,
+    c_att: Annotated[
+        float | None, typer.Option(help="Attraction coefficient [default: 0.001]")
+    ] = None,
+    r_att: Annotated[float | None, typer.Option(help="Attraction range [default: 1]")] = None,
+    v_max: Annotated[float | None, typer.Option(help="Speed cap v_max [default: 0.1]")] = None,
+    informed: Annotated[
+        int | None, typer.Option(help="Drones that know the path [default: 1]")
+    ] = None,
+    regulation: Annotated[
+        bool | None,
+        typer.Option("--regulation/--no-regulation", help="Layer regulation [default: on]"),
+    ] = None,
+    width: Annotated[float | None, typer.Option(help="Rectangle width [default: 20]")] = None,
+    height: Annotated[float | None, typer.Option(help="Rectangle height [default: 10]")] = None,
+    laps: Annotated[int | None, typer.Option(help="Laps of the rectangle [default: 1]")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="Step limit [default: 5000]")] = None,
+    safety: Annotated[
+        float | None, typer.Option(help="Drone collision distance [default: 0.1]")
+    ] = None,
+    trials: Annotated[int | None, typer.Option(help="Independent flights [default: 10]")] = None,
+    seed: Annotated[int | None, typer.Option(help="Root seed [default: 0]")] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Parallel workers [default: all cores]")
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="One row per flight (.parquet or .csv)")] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML file of the same options")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Flocking navigation: only drone 0 knows the rectangular path (paper 4.3.1, Figure 9)."""
+    from dataclasses import replace
+
+    from flocknav.navigation import navigation_scenario
+    from flocknav.scenarios.paths import rectangle
+
+    options = dict(locals())
+    try:
+        _check_out(out)
+        merged = _merge(options, config, NAVIGATE_KEYS)
+        size = {k: merged.pop(k) for k in ("width", "height") if k in merged}
+        scenario = replace(navigation_scenario(), path=rectangle(**size))
+        params, batch = _flock_options(merged, scenario)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    _fly("navigate", params, batch, out, as_json, quiet, _navigate_report)
+
+
+def _navigate_report(params: Any, batch: dict[str, Any], s: dict[str, Any]) -> list[str]:
+    path = batch["scenario"].path
+    x0, y0 = path.points[0]
+    w = path.points[1][0] - x0
+    h = path.points[2][1] - y0
+    followable = params.agents - params.informed
+    return [
+        f"  path             rectangle {w:g} x {h:g} from ({x0:g}, {y0:g}), "
+        f"{batch['scenario'].laps} lap(s)",
+        f"  followers        mean {s['followers_mean']:.2f} of {followable} "
+        f"(min {s['followers_min']}, max {s['followers_max']}) in the informed drone's "
+        "group at the end",
+    ]
+
+
+@app.command()
+def avoid(
+    agents: Annotated[int | None, typer.Option(help="Number of drones N [default: 15]")] = None,
+    speed: Annotated[float | None, typer.Option(help="Speed v0 [default: 0.1]")] = None,
+    radius: Annotated[float | None, typer.Option(help="Interaction radius r [default: 1]")] = None,
+    noise: Annotated[float | None, typer.Option(help="Noise intensity eta [default: 0.1]")] = None,
+    k_alpha: Annotated[
+        float | None, typer.Option(help="Weight of alpha drones [default: 50]")
+    ] = None,
+    k_beta: Annotated[
+        float | None, typer.Option(help="Weight of beta drones [default: 16]")
+    ] = None,
+    k_gamma: Annotated[
+        float | None, typer.Option(help="Weight of gamma drones [default: 1]")
+    ] = None,
+    c_align: Annotated[
+        float | None, typer.Option(help="Alignment coefficient [default: 1]")
+    ] = None,
+    r_align: Annotated[float | None, typer.Option(help="Alignment radius [default: r]")] = None,
+    c_rep: Annotated[
+        float | None, typer.Option(help="Repulsion coefficient [default: 0.05]")
+    ] = None,
+    r_rep: Annotated[float | None, typer.Option(help="Repulsion range [default: 0.7]")] = None,
+    c_att: Annotated[
+        float | None, typer.Option(help="Attraction coefficient [default: 0.001]")
+    ] = None,
+    r_att: Annotated[float | None, typer.Option(help="Attraction range [default: 1]")] = None,
+    v_max: Annotated[float | None, typer.Option(help="Speed cap v_max [default: 0.1]")] = None,
+    informed: Annotated[
+        int | None, typer.Option(help="Drones that know the path [default: 1]")
+    ] = None,
+    regulation: Annotated[
+        bool | None,
+        typer.Option("--regulation/--no-regulation", help="Layer regulation [default: on]"),
+    ] = None,
+    wall: Annotated[float | None, typer.Option(help="Wall position x_obs [default: 13]")] = None,
+    detection: Annotated[float | None, typer.Option(help="Detection radius [default: 1]")] = None,
+    avoid_heading: Annotated[
+        float | None, typer.Option(help="Avoidance heading, radians [default: pi/2]")
+    ] = None,
+    t_dis: Annotated[int | None, typer.Option(help="Steps averaged in Dis [default: 20]")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="Steps to fly [default: 300]")] = None,
+    safety: Annotated[
+        float | None, typer.Option(help="Drone collision distance [default: 0.1]")
+    ] = None,
+    trials: Annotated[int | None, typer.Option(help="Independent flights [default: 10]")] = None,
+    seed: Annotated[int | None, typer.Option(help="Root seed [default: 0]")] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Parallel workers [default: all cores]")
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="One row per flight (.parquet or .csv)")] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML file of the same options")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Obstacle avoidance at the wall x = 13, with or without layer regulation (paper 4.3.2)."""
+    import math
+    from dataclasses import replace
+
+    from flocknav.navigation import avoidance_scenario
+    from flocknav.scenarios.obstacles import wall as make_wall
+
+    options = dict(locals())
+    try:
+        _check_out(out)
+        merged = _merge(options, config, AVOID_KEYS)
+        obstacle = make_wall(
+            merged.pop("wall", 13.0),
+            detection=merged.pop("detection", 1.0),
+            heading=merged.pop("avoid_heading", math.pi / 2),
+        )
+        scenario = replace(avoidance_scenario(), obstacles=(obstacle,))
+        params, batch = _flock_options(merged, scenario)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    _fly("avoid", params, batch, out, as_json, quiet, _avoid_report)
+
+
+def _avoid_report(params: Any, batch: dict[str, Any], s: dict[str, Any]) -> list[str]:
+    scenario = batch["scenario"]
+    w = scenario.obstacles[0]
+    return [
+        f"  obstacle         wall x = {w.point[0]:g} (detected within {w.detection:g}, "
+        f"avoidance heading {w.heading:.4f})",
+        f"  Dis (eq. 24)     {s['dis_mean']:.4f}  mean distance to the wall over the last "
+        f"{scenario.t_dis} steps, averaged over trials",
+        f"  closest approach {s['closest_approach_min']:.4f}  (min over drones, steps and trials;"
+        " > 0: nobody reached the wall)",
+        f"  crossed          {s['crossed']} of {s['trials']} trials; {s['collisions']} moves ended "
+        "at or beyond the wall",
+    ]
+
+
+def _fly(
+    command: str,
+    params: Any,
+    batch: dict[str, Any],
+    out: Path | None,
+    as_json: bool,
+    quiet: bool,
+    details: Callable[[Any, dict[str, Any], dict[str, Any]], list[str]],
+) -> None:
+    from flocknav.navigation import run_flights
+
+    with _progress(batch["trials"], command, quiet) as progress:
+        flights = run_flights(
+            params,
+            batch["scenario"],
+            trials=batch["trials"],
+            seed=batch["seed"],
+            workers=batch["workers"],
+            progress=progress,
+        )
+    s = flights.summary()
+
+    def text() -> str:
+        lines = [
+            *_flight_header(command, params, batch),
+            *details(params, batch, s),
+            f"  closest drones   {s['min_distance']:.4f}  ({s['drone_collisions']} pair-steps "
+            f"closer than {batch['scenario'].safety:g})",
+            f"  wall time        {s['seconds']:.2f} s",
+        ]
+        return "\n".join(lines)
+
+    _emit(s, flights.to_frame(), out, as_json, text)

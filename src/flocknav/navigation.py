@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -122,7 +122,7 @@ class Scenario:
         t_dis: Dis (eq. 24) averages the last ``t_dis`` steps.
     """
 
-    path: Path = rectangle()
+    path: Path = field(default_factory=rectangle)
     obstacles: tuple[Obstacle, ...] = ()
     informed_start: tuple[float, float] = (0.9585, 0.9585)
     start_region: tuple[float, float, float, float] = (0.0, 0.0, 1.917, 1.917)
@@ -148,7 +148,9 @@ class Scenario:
         if len(region) != 4 or not all(math.isfinite(c) for c in region):
             raise ValueError(f"start_region: got {self.start_region}, must be 4 finite numbers")
         if not (region[2] > region[0] and region[3] > region[1]):
-            raise ValueError(f"start_region: got {region}, must be (x0, y0, x1, y1), x1 > x0, y1 > y0")
+            raise ValueError(
+                f"start_region: got {region}, must be (x0, y0, x1, y1), x1 > x0, y1 > y0"
+            )
         object.__setattr__(self, "start_region", region)
         if self.start_heading is not None:
             check_real("start_heading", self.start_heading)
@@ -286,7 +288,9 @@ def initial_flock(
     return pos, theta
 
 
-def _component(positions: np.ndarray, radius: float, box: float | None, roots: np.ndarray) -> np.ndarray:
+def _component(
+    positions: np.ndarray, radius: float, box: float | None, roots: np.ndarray
+) -> np.ndarray:
     from flocknav.neighbours import neighbours
 
     offsets, indices = neighbours(positions, radius, box)

@@ -4,6 +4,9 @@ Every obstacle has a detection radius (a drone detects it when its signed
 distance is <= the radius) and an avoidance heading: a fixed angle, or
 ``None`` for "along the boundary, in the sense closer to the drone's
 heading". Signed distances are positive in free space, negative inside.
+Each kind offers the same small interface: ``kind`` and ``geometry()`` (what
+the compiled kernel reads: see :mod:`flocknav.kernels.obstacles`),
+``detection``, ``heading`` and ``distance(points)``.
 
 >>> w = wall(13.0)
 >>> w.distance(np.array([[12.0, 5.0], [13.5, 0.0]])).tolist()
@@ -16,25 +19,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
 from flocknav.params import check_real
-
-
-class Obstacle(Protocol):
-    """What the flocking kernel needs of an obstacle."""
-
-    detection: float
-    heading: float | None
-
-    @property
-    def kind(self) -> int: ...
-
-    def geometry(self) -> tuple[float, float, float, float]: ...
-
-    def distance(self, points: np.ndarray) -> np.ndarray: ...
 
 
 def _check_common(detection: float, heading: float | None) -> None:
@@ -135,7 +123,10 @@ class Segment:
         a = np.array(self.a)
         e = np.array(self.b) - a
         t = np.clip(((p - a) @ e) / (e @ e), 0.0, 1.0)
-        return np.hypot(*(p - a - t[:, None] * e).T)
+        return np.asarray(np.hypot(*(p - a - t[:, None] * e).T))
+
+
+Obstacle = HalfPlane | Disc | Segment
 
 
 def encode(obstacles: tuple[Obstacle, ...]) -> tuple[np.ndarray, ...]:
