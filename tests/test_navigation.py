@@ -165,7 +165,7 @@ def test_regulation_off_a_detecting_follower_keeps_its_layer():
     [
         (wall(13.0), (12.0, 7.0), 1.0),
         (wall(13.0), (14.0, 7.0), -1.0),
-        (HalfPlane((0.0, 0.0), math.pi / 4), (1.0, 1.0), math.sqrt(2)),
+        (HalfPlane((0.0, 0.0), (1.0, 1.0)), (1.0, 1.0), math.sqrt(2)),
         (Disc((1.0, 1.0), 0.5), (1.0, 3.0), 1.5),
         (Disc((1.0, 1.0), 0.5), (1.0, 1.25), -0.25),
         (Segment((0.0, 0.0), (2.0, 0.0)), (1.0, -0.5), 0.5),
@@ -241,6 +241,11 @@ def test_bad_input_is_refused(make, message):
     with pytest.raises(ValueError) as info:
         make()
     assert str(info.value).startswith(message), str(info.value)
+
+
+def test_half_plane_normal_must_be_a_direction():
+    with pytest.raises(ValueError, match="obstacle.normal: got"):
+        HalfPlane((0.0, 0.0), (0.0, 0.0))
 
 
 def test_scenarios_are_frozen_and_replace_validates():

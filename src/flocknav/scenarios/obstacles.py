@@ -42,24 +42,29 @@ def _point(name: str, p: tuple[float, float]) -> tuple[float, float]:
 class HalfPlane:
     """Everything behind a straight boundary through ``point``.
 
-    ``normal`` is the angle of the boundary's normal pointing into free
-    space: the obstacle is where (p - point) . n < 0.
+    ``normal`` is a vector (any length > 0) perpendicular to the boundary,
+    pointing into free space: the obstacle is where (p - point) . n < 0.
+    It is stored normalised.
     """
 
     point: tuple[float, float]
-    normal: float
+    normal: tuple[float, float]
     detection: float = 1.0
     heading: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", _point("obstacle.point", self.point))
-        check_real("obstacle.normal", self.normal)
+        nx, ny = _point("obstacle.normal", self.normal)
+        norm = math.hypot(nx, ny)
+        if norm == 0.0:
+            raise ValueError(f"obstacle.normal: got {self.normal}, must be a non-zero vector")
+        object.__setattr__(self, "normal", (nx / norm, ny / norm))
         _check_common(self.detection, self.heading)
 
     kind = 0
 
     def geometry(self) -> tuple[float, float, float, float]:
-        return (*self.point, math.cos(self.normal), math.sin(self.normal))
+        return (*self.point, *self.normal)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -70,7 +75,7 @@ class HalfPlane:
 def wall(x: float = 13.0, detection: float = 1.0, heading: float | None = math.pi / 2) -> HalfPlane:
     """The paper's infinite wall x = x_obs, with free space at x < x_obs (section 4.3.2)."""
     check_real("obstacle.x", x)
-    return HalfPlane((x, 0.0), math.pi, detection, heading)
+    return HalfPlane((x, 0.0), (-1.0, 0.0), detection, heading)
 
 
 @dataclass(frozen=True)
