@@ -50,14 +50,18 @@ def swarms(draw):
     th = oracle.wrap_angle(rng.uniform(0, 2 * np.pi, n))
     alpha = rng.random(n) < draw(st.sampled_from([0.0, 0.02, 0.2]))
     dem = rng.uniform(-np.pi, np.pi, n)
+    steps = draw(st.integers(1, 3))
     if n > 3 and draw(st.booleans()):
-        x[1], y[1] = x[0], y[0]  # coincident drones
+        # Coincident drones, for one step only: afterwards they can end up
+        # 1e-17 apart, where rounding alone decides whether they see each other.
+        x[1], y[1] = x[0], y[0]
+        steps = 1
     return dict(
         x=x, y=y, th=th, alpha=alpha, dem=dem, box=box,
         radius=draw(st.floats(0.1, 4.0)),
         speed=draw(st.floats(0.0, 0.4)),
         weights=(draw(st.floats(0.1, 50.0)), draw(st.floats(0.1, 20.0)), draw(st.floats(0.1, 3.0))),
-        steps=draw(st.integers(1, 3)),
+        steps=steps,
         noise=draw(st.sampled_from([0.0, 0.3, 2 * np.pi])),
         seed=draw(st.integers(0, 1000)),
         update=draw(st.sampled_from(["synchronous", "sequential"])),
