@@ -50,6 +50,7 @@ def test_command_examples_run(command):
                           text=True, check=False, cwd=ROOT)  # fmt: skip
     assert done.returncode == 0, done.stderr
     if "--json" not in args:
-        assert "converged" in done.stdout
+        expected = {"align": "converged", "navigate": "followers", "avoid": "Dis (eq. 24)"}
+        assert expected[args[0]] in done.stdout
     if args[:3] == ["align", "--model", "wvem"] and "--trials" in args:
         assert "converged        100/100" in done.stdout
