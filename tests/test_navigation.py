@@ -252,3 +252,29 @@ def test_scenarios_are_frozen_and_replace_validates():
     s = avoidance_scenario()
     with pytest.raises(ValueError, match="max_steps"):
         dataclasses.replace(s, max_steps=-1)
+
+
+def test_periodic_box_and_no_informed_drone():
+    p = FlockingParams(agents=30, boundary="periodic", box=4.0)
+    r = run_flight(p, Scenario(path=ConstantHeading(0.3), laps=0, max_steps=200), seed=1)
+    assert ((r.positions >= 0) & (r.positions < 4.0)).all()
+    r = run_flight(FlockingParams(informed=0), Scenario(laps=0, max_steps=50))
+    assert r.followers == 0 and (r.series.waypoint == -1).all()
+    assert np.isnan(r.series.cross_track).all()
+    with pytest.raises(ValueError, match="box: got None"):
+        FlockingParams(boundary="periodic")
+
+
+def test_disc_detection_makes_followers_alpha():
+    # A follower starting within the detection radius of a disc is alpha at step 0.
+    scenario = Scenario(
+        path=ConstantHeading(0.0),
+        obstacles=(Disc((3.0, 0.05), 1.0, detection=1.5),),
+        informed_start=(-5.0, 0.0),
+        start_region=(1.4, 0.0, 1.5, 0.1),
+        laps=0,
+        max_steps=3,
+    )
+    rec = run_flight(FlockingParams(agents=2, noise=0.0), scenario, record_every=1).recording
+    assert rec is not None and rec.flags[0, 1] == 2 and rec.layers[0, 1] == 1
+    assert rec.flags[0, 0] == 1
