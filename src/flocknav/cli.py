@@ -51,6 +51,7 @@ ALIGN_KEYS: dict[str, type] = {
     "trials": int,
     "seed": int,
     "workers": int,
+    "record_every": int,
 }
 _RUN_KEYS = ("threshold", "patience", "max_steps")
 
@@ -89,17 +90,86 @@ def _merge(options: dict[str, Any], config: Path | None, keys: dict[str, type]) 
     return {**(load_config(config, keys) if config else {}), **given}
 
 
-def _batch(merged: dict[str, Any], trials: int) -> dict[str, Any]:
-    """Pop trials, seed and workers (with their defaults) and check them."""
+def _batch(merged: dict[str, Any], trials: int, record_every: int) -> dict[str, Any]:
+    """Pop trials, seed, workers and record_every (with their defaults) and check them."""
     batch = {
         "trials": merged.pop("trials", trials),
         "seed": merged.pop("seed", 0),
         "workers": merged.pop("workers", os.cpu_count() or 1),
+        "record_every": merged.pop("record_every", record_every),
     }
     check_int("trials", batch["trials"], minimum=1)
     check_int("seed", batch["seed"], minimum=0)
     check_int("workers", batch["workers"], minimum=1)
+    check_int("record_every", batch["record_every"], minimum=1)
     return batch
+
+
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def require(option: str, extra: str, *modules: str) -> None:
+    """Refuse an option whose optional dependencies are not installed."""
+    import importlib.util
+
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise ValueError(
+            f"{option}: needs {', '.join(missing)}; install it with pip install 'flocknav[{extra}]'"
+        )
+
+
+def _check_files(out: Path | None, record: Path | None, plot: Path | None) -> None:
+    """Refuse output paths of the wrong kind, or without their libraries, before any work."""
+    _check_out(out)
+    if record is not None:
+        if record.suffix.lower() != ".nc":
+            raise ValueError(f"record: got {str(record)!r}, must end in .nc (netCDF)")
+        require("record", "io", "xarray", "h5netcdf", "h5py")
+    if plot is not None:
+        if plot.suffix.lower() not in FIGURE_SUFFIXES:
+            raise ValueError(f"plot: got {str(plot)!r}, must end in {', '.join(FIGURE_SUFFIXES)}")
+        require("plot", "plot", "matplotlib")
+
+
+def save_figure(fig: Any, path: Path) -> None:
+    """Save a matplotlib figure atomically."""
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        fig.savefig(tmp, dpi=100, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+
+
+def _write_files(
+    record: Path | None, plot: Path | None, recorded: Any, plot_run: Callable[[], Any]
+) -> list[str]:
+    """Write the trajectory file and the figure; returns lines that say so.
+
+    ``recorded`` is the run's Trajectory (None unless recorded); ``plot_run``
+    makes a trajectory of trial 0 recorded at every step, when needed.
+    """
+    lines = []
+    if record is not None:
+        recorded.write(record)
+        lines.append(f"  trajectory       {record}")
+    if plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from flocknav.plots import figure
+
+        every_step = recorded is not None and int(recorded.steps[1] - recorded.steps[0]) == 1 \
+            if recorded is not None and recorded.steps.size > 1 else False
+        traj = recorded if every_step else plot_run()
+        save_figure(figure(traj, int(traj.trials[0])), plot)
+        lines.append(f"  figure           {plot}")
+    return lines
 
 
 def resolve_align(
@@ -117,7 +187,7 @@ def resolve_align(
     agents = merged.get("agents", AlignmentParams.agents)
     if "box" not in merged:
         merged["box"] = box_for_density(agents, PAPER_DENSITY if density is None else density)
-    batch = _batch(merged, trials=100)
+    batch = _batch(merged, trials=100, record_every=10)
     run = RunParams(**{k: merged.pop(k) for k in _RUN_KEYS if k in merged})
     return AlignmentParams.for_model(model, **merged), run, batch
 
@@ -213,22 +283,44 @@ def align(
         Path | None, typer.Option(help="TOML file of the same options (underscored keys)")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
+    record: Annotated[
+        Path | None, typer.Option(help="Record snapshots of every trial to FILE.nc (netCDF)")
+    ] = None,
+    record_every: Annotated[
+        int | None, typer.Option(help="Snapshot period in steps for --record [default: 10]")
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option(help="Draw trial 0's figure to FILE (.png, .pdf, .svg)")
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Alignment to the alpha drone in the periodic box (paper section 4.1, Table 1)."""
     options = {k: v for k, v in locals().items() if k in ALIGN_KEYS}
     try:
-        _check_out(out)
+        _check_files(out, record, plot)
         params, run, batch = resolve_align(options, config)
     except ValueError as exc:
         raise _fail(str(exc)) from None
+    from dataclasses import replace
 
     from flocknav.simulate import run_trials
+    from flocknav.trajectory import Trajectory
 
+    every = batch["record_every"]
     with _progress(batch["trials"], params.model, quiet) as progress:
-        result = run_trials(params, run, progress=progress, **batch)
+        result = run_trials(
+            params, replace(run, record_every=every) if record else run,
+            trials=batch["trials"], seed=batch["seed"], workers=batch["workers"],
+            progress=progress,
+        )  # fmt: skip
     summary = result.summary()
-    _emit(summary, result.to_frame(), out, as_json, lambda: _report(summary, params, batch))
+    files = _write_files(
+        record, plot, Trajectory.from_trials(result) if record else None,
+        lambda: Trajectory.from_trials(run_trials(
+            params, replace(run, record_every=1), trials=1, seed=batch["seed"], workers=1)),
+    )  # fmt: skip
+    _emit(summary, result.to_frame(), out, as_json,
+          lambda: "\n".join([_report(summary, params, batch), *files]))  # fmt: skip
 
 
 @contextmanager
@@ -239,7 +331,7 @@ def _progress(total: int, desc: str, quiet: bool) -> Iterator[Callable[[int], No
         return
     from tqdm import tqdm
 
-    bar = tqdm(total=total, unit="trial", desc=desc, file=sys.stderr)
+    bar = tqdm(total=total, unit="trial" if desc != "frames" else "frame", desc=desc, file=sys.stderr)
     try:
         yield lambda done: bar.update(done - bar.n)
     finally:
@@ -293,6 +385,7 @@ FLOCK_KEYS: dict[str, type] = {
     "trials": int,
     "seed": int,
     "workers": int,
+    "record_every": int,
 }
 NAVIGATE_KEYS = {**FLOCK_KEYS, "width": float, "height": float, "laps": int}
 AVOID_KEYS = {**FLOCK_KEYS, "wall": float, "detection": float, "avoid_heading": float, "t_dis": int}
@@ -304,7 +397,7 @@ def _flock_options(merged: dict[str, Any], scenario_defaults: Any) -> tuple[Any,
 
     from flocknav.navigation import FlockingParams
 
-    batch = _batch(merged, trials=10)
+    batch = _batch(merged, trials=10, record_every=1)
     scenario = replace(
         scenario_defaults, **{k: merged.pop(k) for k in _SCENARIO_KEYS if k in merged}
     )
@@ -371,6 +464,15 @@ def navigate(
     out: Annotated[Path | None, typer.Option(help="One row per flight (.parquet or .csv)")] = None,
     config: Annotated[Path | None, typer.Option(help="TOML file of the same options")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
+    record: Annotated[
+        Path | None, typer.Option(help="Record snapshots of every trial to FILE.nc (netCDF)")
+    ] = None,
+    record_every: Annotated[
+        int | None, typer.Option(help="Snapshot period in steps for --record [default: 1]")
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option(help="Draw trial 0's figure to FILE (.png, .pdf, .svg)")
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Flocking navigation: only drone 0 knows the rectangular path (paper 4.3.1, Figure 9)."""
@@ -381,14 +483,14 @@ def navigate(
 
     options = dict(locals())
     try:
-        _check_out(out)
+        _check_files(out, record, plot)
         merged = _merge(options, config, NAVIGATE_KEYS)
         size = {k: merged.pop(k) for k in ("width", "height") if k in merged}
         scenario = replace(navigation_scenario(), path=rectangle(**size))
         params, batch = _flock_options(merged, scenario)
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    _fly("navigate", params, batch, out, as_json, quiet, _navigate_report)
+    _fly("navigate", params, batch, (out, record, plot), as_json, quiet, _navigate_report)
 
 
 def _navigate_report(params: Any, batch: dict[str, Any], s: dict[str, Any]) -> list[str]:
@@ -459,6 +561,15 @@ def avoid(
     out: Annotated[Path | None, typer.Option(help="One row per flight (.parquet or .csv)")] = None,
     config: Annotated[Path | None, typer.Option(help="TOML file of the same options")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
+    record: Annotated[
+        Path | None, typer.Option(help="Record snapshots of every trial to FILE.nc (netCDF)")
+    ] = None,
+    record_every: Annotated[
+        int | None, typer.Option(help="Snapshot period in steps for --record [default: 1]")
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option(help="Draw trial 0's figure to FILE (.png, .pdf, .svg)")
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Obstacle avoidance at the wall x = 13, with or without layer regulation (paper 4.3.2)."""
@@ -470,7 +581,7 @@ def avoid(
 
     options = dict(locals())
     try:
-        _check_out(out)
+        _check_files(out, record, plot)
         merged = _merge(options, config, AVOID_KEYS)
         obstacle = make_wall(
             merged.pop("wall", 13.0),
@@ -481,7 +592,7 @@ def avoid(
         params, batch = _flock_options(merged, scenario)
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    _fly("avoid", params, batch, out, as_json, quiet, _avoid_report)
+    _fly("avoid", params, batch, (out, record, plot), as_json, quiet, _avoid_report)
 
 
 def _avoid_report(params: Any, batch: dict[str, Any], s: dict[str, Any]) -> list[str]:
@@ -503,32 +614,68 @@ def _fly(
     command: str,
     params: Any,
     batch: dict[str, Any],
-    out: Path | None,
+    paths: tuple[Path | None, Path | None, Path | None],
     as_json: bool,
     quiet: bool,
     details: Callable[[Any, dict[str, Any], dict[str, Any]], list[str]],
 ) -> None:
     from flocknav.navigation import run_flights
+    from flocknav.trajectory import Trajectory
 
+    out, record, plot = paths
+    scenario = batch["scenario"]
     with _progress(batch["trials"], command, quiet) as progress:
         flights = run_flights(
             params,
-            batch["scenario"],
+            scenario,
             trials=batch["trials"],
             seed=batch["seed"],
             workers=batch["workers"],
+            record_every=batch["record_every"] if record else 0,
             progress=progress,
         )
     s = flights.summary()
+    files = _write_files(
+        record, plot, Trajectory.from_flights(flights, command) if record else None,
+        lambda: Trajectory.from_flights(run_flights(
+            params, scenario, trials=1, seed=batch["seed"], workers=1, record_every=1), command),
+    )  # fmt: skip
 
     def text() -> str:
         lines = [
             *_flight_header(command, params, batch),
             *details(params, batch, s),
             f"  closest drones   {s['min_distance']:.4f}  ({s['drone_collisions']} pair-steps "
-            f"closer than {batch['scenario'].safety:g})",
+            f"closer than {scenario.safety:g})",
             f"  wall time        {s['seconds']:.2f} s",
+            *files,
         ]
         return "\n".join(lines)
 
     _emit(s, flights.to_frame(), out, as_json, text)
+
+
+@app.command()
+def animate(
+    trajectory: Annotated[Path, typer.Argument(help="A trajectory file written by --record")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="FILE.gif or FILE.mp4")],
+    trial: Annotated[int, typer.Option(help="Which trial of the file")] = 0,
+    stride: Annotated[int, typer.Option(help="Use every stride-th snapshot")] = 1,
+    fps: Annotated[float, typer.Option(help="Frames per second")] = 20.0,
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Render a recorded run to a GIF or MP4, coloured by layer, with Deg(k) and layer counts."""
+    from flocknav.animation import animate as render
+    from flocknav.animation import check_output
+    from flocknav.trajectory import Trajectory
+
+    try:
+        check_output(output, fps, stride)
+        require("animate", "video", "matplotlib", "xarray", "h5netcdf", "imageio", "imageio_ffmpeg")
+        traj = Trajectory.read(trajectory)
+        frames = len(range(0, traj.frames(trial), stride))
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    with _progress(frames, "frames", quiet) as progress:
+        done = render(traj, output, trial=trial, stride=stride, fps=fps, progress=progress)
+    typer.echo(f"flocknav animate: {done} frames of trial {trial} ({traj.kind}) -> {output}")

@@ -448,13 +448,21 @@ def run_flights(
     trials: int = 10,
     seed: int = 0,
     workers: int | None = None,
+    record_every: int = 0,
     progress: Callable[[int], None] | None = None,
 ) -> Flights:
-    """``trials`` independent flights on ``workers`` threads; identical whatever ``workers``."""
+    """``trials`` independent flights on ``workers`` threads; identical whatever ``workers``.
+
+    ``record_every > 0`` keeps snapshots (see :func:`run_flight`).
+    """
     check_int("seed", seed, minimum=0)
+    check_int("record_every", record_every, minimum=0)
     scenario = navigation_scenario() if scenario is None else scenario
     begin = time.perf_counter()
     results = map_trials(
-        lambda i: run_flight(params, scenario, seed=seed, trial=i), trials, workers, progress
+        lambda i: run_flight(params, scenario, seed=seed, trial=i, record_every=record_every),
+        trials,
+        workers,
+        progress,
     )
     return Flights(params, scenario, seed, tuple(results), time.perf_counter() - begin)

@@ -8,8 +8,10 @@ the stopping rule (eq. 23 with patience) and applies the heading update
 How it is fast and still exact float64:
 
 * Drones are kept sorted by cell (a stable counting sort each step, cheap as
-  drones barely move), so each neighbour block is a few contiguous runs and
-  the inner loop vectorises. ``ids`` maps the internal order to drone
+  drones barely move), so each neighbour block is a few contiguous runs; the
+  heading update copies the three rows around each row of cells into one
+  band ordered by column, where every block is one contiguous range and the
+  inner loop vectorises. ``ids`` maps the internal order to drone
   labels; everything labelled by drone (noise draws, recordings, the returned
   state) uses the labels.
 * A heading is carried as its unit vector ``(cos, sin)``. Eq. 11 then needs
@@ -171,33 +173,159 @@ def _consistency(s, alpha, n_alpha, ref_u, ref_v, threshold, exact):
     return (math.pi - dev / n_free) / math.pi, phi
 
 
+_PAD = 8  # far-away weightless entries after a band: the sums may read up to 7 past a block
+
+
 @njit(cache=True, nogil=True, fastmath={"reassoc"})
-def _block_sums(bx, by, bu, bv, nb, xi, yi, r2):
-    """Weighted heading sums of eq. 11 over one candidate buffer.
+def _sums1(bx, by, bu, bv, xi, yi, r2):
+    """Weighted heading sums of eq. 11 for one drone over candidates ``b*``.
 
     Only the order of summation is relaxed (so that the loop vectorises); the
-    neighbour test ``0 < d^2 <= r^2`` is evaluated exactly.
+    neighbour test ``0 < d^2 <= r^2`` is evaluated exactly. The weights are
+    loaded before the test, so that it becomes a plain and-mask.
     """
     c = 0.0
     s = 0.0
-    for t in range(nb):
+    for t in range(bx.shape[0]):
         dx = bx[t] - xi
         dy = by[t] - yi
+        a = bu[t]
+        b = bv[t]
         d2 = dx * dx + dy * dy
-        m = np.float64(d2 <= r2) * np.float64(d2 > 0.0)
-        c += m * bu[t]
-        s += m * bv[t]
+        seen = (d2 <= r2) & (d2 > 0.0)
+        c += a if seen else 0.0
+        s += b if seen else 0.0
     return c, s
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _sums2(bx, by, bu, bv, xi, yi, xj, yj, r2):
+    """:func:`_sums1` for two drones at once: every candidate is loaded once."""
+    ci = 0.0
+    si = 0.0
+    cj = 0.0
+    sj = 0.0
+    for t in range(bx.shape[0]):
+        ex = bx[t]
+        ey = by[t]
+        a = bu[t]
+        b = bv[t]
+        dx = ex - xi
+        dy = ey - yi
+        d2 = dx * dx + dy * dy
+        seen = (d2 <= r2) & (d2 > 0.0)
+        ci += a if seen else 0.0
+        si += b if seen else 0.0
+        dx = ex - xj
+        dy = ey - yj
+        d2 = dx * dx + dy * dy
+        seen = (d2 <= r2) & (d2 > 0.0)
+        cj += a if seen else 0.0
+        sj += b if seen else 0.0
+    return ci, si, cj, sj
+
+
+@njit(cache=True, nogil=True)
+def _brute_sums(x, y, wu, wv, p, box, r2, nu, nv):
+    """Eq. 11 sums for drone p over all drones (boxes too small for cells)."""
+    c = 0.0
+    sn = 0.0
+    for q in range(x.shape[0]):
+        dx = minimum_image(x[q] - x[p], box)
+        dy = minimum_image(y[q] - y[p], box)
+        d2 = dx * dx + dy * dy
+        if 0.0 < d2 <= r2:
+            c += wu[q]
+            sn += wv[q]
+    nu[p] = c
+    nv[p] = sn
+
+
+@njit(cache=True, nogil=True)
+def _fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv):
+    """Copy the drones of rows cy - 1, cy, cy + 1, shifted next to row cy, into ``b*``.
+
+    The band is ordered by column (and by row within a column), with the
+    periodic images of the last and first columns added before and after, so
+    that the 3 x 3 block of cell ``(cx, cy)`` is the one contiguous range
+    ``col[cx]:col[cx + 3]``. Each drone is copied into 3 bands, instead of
+    into the 9 blocks around it. ``_PAD`` far-away weightless entries follow
+    the band.
+    """
+    periodic = box > 0.0
+    rows = np.empty(3, np.int64)
+    shift = np.empty(3)
+    nrow = 0
+    for dcy in range(-1, 2):
+        ry = cy + dcy
+        oy = 0.0
+        if periodic:
+            if ry < 0:
+                ry += my
+                oy = -box
+            elif ry >= my:
+                ry -= my
+                oy = box
+        elif ry < 0 or ry >= my:
+            continue
+        rows[nrow] = ry * mx
+        shift[nrow] = oy
+        nrow += 1
+    nb = 0
+    for e in range(mx + 2):  # e - 1 is the column; e = 0 and mx + 1 are the images
+        col[e] = nb
+        cx = e - 1
+        ox = 0.0
+        if cx < 0 or cx >= mx:
+            if not periodic:
+                continue
+            cx = mx - 1 if cx < 0 else 0
+            ox = -box if e == 0 else box
+        for k in range(nrow):
+            c = rows[k] + cx
+            oy = shift[k]
+            for q in range(start[c], start[c + 1]):
+                bx[nb] = x[q] + ox
+                by[nb] = y[q] + oy
+                bu[nb] = wu[q]
+                bv[nb] = wv[q]
+                nb += 1
+    col[mx + 2] = nb
+    for t in range(nb, nb + _PAD):
+        bx[t] = np.inf
+        by[t] = np.inf
+        bu[t] = 0.0
+        bv[t] = 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _normalise(c, s, u, v):
+    """Turn the sums ``(c, s)`` into unit headings in place; ``(u, v)`` where nobody was seen.
+
+    (NumPy's error model: the division by zero of a drone alone is discarded,
+    and the loop vectorises.)
+    """
+    for p in range(c.shape[0]):
+        a = c[p]
+        b = s[p]
+        alone = (a == 0.0) & (b == 0.0)
+        inv_norm = 1.0 / math.sqrt(a * a + b * b)
+        c[p] = u[p] if alone else a * inv_norm
+        s[p] = v[p] if alone else b * inv_norm
 
 
 @njit(cache=True, nogil=True)
 def _synchronous_headings(s, alpha, ids, wu, wv, dem_u, dem_v, box, radius, grid, start, brute, runs, nu, nv):
     """Every new unit heading from the state at step k (eq. 11 as written), before noise.
 
-    For each cell, the candidates of its 3 x 3 block are copied, shifted next
-    to it, into one buffer padded with far-away weightless entries to a
-    multiple of 8, so that the inner loop vectorises with no scalar tail.
-    (The buffers are allocated here: LLVM then knows they alias nothing.)
+    Row by row of cells, the band of the three rows around it is copied into
+    one buffer (:func:`_fill_band`); the drones of a cell are then summed in
+    pairs over their block, a contiguous range of the band. The range is
+    rounded up to the step of the vector loop (4 for a pair, 8 for a single
+    drone) so that no scalar tail runs: the extra entries are from columns at
+    least two cells away (never neighbours) or the far-away padding. The sums
+    are normalised in a last pass that vectorises. (The buffers are allocated
+    here: LLVM then knows they alias nothing.)
     """
     n = s.shape[1]
     x = s[_X]
@@ -205,77 +333,48 @@ def _synchronous_headings(s, alpha, ids, wu, wv, dem_u, dem_v, box, radius, grid
     u = s[_U]
     v = s[_V]
     r2 = radius * radius
-    lo, hi, sx, sy = runs
     mx, my = grid[0], grid[1]
-    ncell = 1 if brute else mx * my
-    most = 0
-    if not brute:
-        for cc in range(ncell):
-            most = max(most, start[cc + 1] - start[cc])
-    size = 9 * most + 16
-    bx = np.empty(size)
-    by = np.empty(size)
-    bu = np.empty(size)
-    bv = np.empty(size)
-    for cc in range(ncell):
-        p0 = 0 if brute else start[cc]
-        p1 = n if brute else start[cc + 1]
-        if p0 == p1:
-            continue
-        nb = 0
-        if not brute:
-            cx = cc % mx
-            cy = cc // mx
-            if 1 <= cx < mx - 1 and 1 <= cy < my - 1:  # interior: three unshifted runs
-                nr = 3
-                for r in range(3):
-                    row = cc + (r - 1) * mx
-                    lo[r] = start[row - 1]
-                    hi[r] = start[row + 2]
-                    sx[r] = 0.0
-                    sy[r] = 0.0
-            else:
-                nr = block_runs(cc, mx, my, box, start, lo, hi, sx, sy)
-            for r in range(nr):
-                ox = sx[r]
-                oy = sy[r]
-                for q in range(lo[r], hi[r]):
-                    bx[nb] = x[q] + ox
-                    by[nb] = y[q] + oy
-                    bu[nb] = wu[q]
-                    bv[nb] = wv[q]
-                    nb += 1
-            padded = (nb + 3) // 4 * 4
-            for t in range(nb, padded):
-                bx[t] = np.inf
-                by[t] = np.inf
-                bu[t] = 0.0
-                bv[t] = 0.0
-            nb = padded
-        for p in range(p0, p1):
-            if alpha[p]:
-                nu[p] = dem_u[ids[p]]
-                nv[p] = dem_v[ids[p]]
+    if brute:
+        for p in range(n):
+            _brute_sums(x, y, wu, wv, p, box, r2, nu, nv)
+    else:
+        # A band holds each of its (distinct) rows once, and its two image
+        # columns at most once more.
+        size = 2 * n + 2 * _PAD
+        bx = np.empty(size)
+        by = np.empty(size)
+        bu = np.empty(size)
+        bv = np.empty(size)
+        col = np.empty(mx + 3, np.int64)
+        for cy in range(my):
+            if start[cy * mx] == start[(cy + 1) * mx]:
                 continue
-            c = 0.0
-            sn = 0.0
-            if brute:
-                for q in range(n):
-                    dx = minimum_image(x[q] - x[p], box)
-                    dy = minimum_image(y[q] - y[p], box)
-                    d2 = dx * dx + dy * dy
-                    if 0.0 < d2 <= r2:
-                        c += wu[q]
-                        sn += wv[q]
-            else:
-                c, sn = _block_sums(bx, by, bu, bv, nb, x[p], y[p], r2)
-            if c == 0.0 and sn == 0.0:  # nobody seen: keep the heading
-                nu[p] = u[p]
-                nv[p] = v[p]
-            else:
-                inv_norm = 1.0 / math.sqrt(c * c + sn * sn)
-                nu[p] = c * inv_norm
-                nv[p] = sn * inv_norm
+            _fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv)
+            for cx in range(mx):
+                p = start[cy * mx + cx]
+                p1 = start[cy * mx + cx + 1]
+                if p == p1:
+                    continue
+                t0 = col[cx]
+                nb = col[cx + 3] - t0
+                t4 = t0 + (nb + 3) // 4 * 4
+                t8 = t0 + (nb + 7) // 8 * 8
+                while p + 1 < p1:
+                    ci, si, cj, sj = _sums2(
+                        bx[t0:t4], by[t0:t4], bu[t0:t4], bv[t0:t4], x[p], y[p], x[p + 1], y[p + 1], r2
+                    )
+                    nu[p] = ci
+                    nv[p] = si
+                    nu[p + 1] = cj
+                    nv[p + 1] = sj
+                    p += 2
+                if p < p1:
+                    nu[p], nv[p] = _sums1(bx[t0:t8], by[t0:t8], bu[t0:t8], bv[t0:t8], x[p], y[p], r2)
+    _normalise(nu, nv, u, v)
+    for p in range(n):
+        if alpha[p]:
+            nu[p] = dem_u[ids[p]]
+            nv[p] = dem_v[ids[p]]
 
 
 @njit(cache=True, nogil=True)

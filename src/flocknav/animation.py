@@ -1,0 +1,133 @@
+"""Animations of recorded runs: GIF (Pillow) or MP4 (ffmpeg from the imageio-ffmpeg wheel).
+
+Each frame shows the drones coloured by layer, the step, the consistency
+degree and the layer counts. Files are written to a temporary name and
+renamed when complete, so a failed or interrupted render leaves nothing.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from flocknav.params import check_int, check_real
+from flocknav.trajectory import Trajectory
+
+FORMATS = (".gif", ".mp4")
+
+
+def check_output(out: Path, fps: float, stride: int) -> None:
+    """Refuse an unknown extension, fps <= 0 or stride < 1 before any work."""
+    if out.suffix.lower() not in FORMATS:
+        raise ValueError(f"output: got {str(out)!r}, must end in {' or '.join(FORMATS)}")
+    check_real("fps", fps, gt=0.0)
+    check_int("stride", stride, minimum=1)
+
+
+def _frame_consistency(headings: np.ndarray, layers: np.ndarray, reference: float | None) -> float:
+    from flocknav.metrics import consistency_degree
+
+    alpha = layers == 1
+    if reference is None and alpha.any():  # flights: the alpha drones' mean heading
+        a = headings[alpha]
+        reference = float(np.arctan2(np.sin(a).sum(), np.cos(a).sum()))
+    return consistency_degree(headings, reference, alpha=alpha)
+
+
+def animate(
+    traj: Trajectory,
+    out: str | Path,
+    *,
+    trial: int = 0,
+    stride: int = 1,
+    fps: float = 20.0,
+    progress: Callable[[int], None] | None = None,
+) -> int:
+    """Render one trial of ``traj`` to ``out`` (.gif or .mp4); returns the number of frames.
+
+    Every ``stride``-th recorded snapshot becomes a frame, shown at ``fps``
+    frames per second; ``progress(done)`` is called after each frame.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from flocknav.plots import snapshot
+
+    out = Path(out)
+    check_output(out, fps, stride)
+    i = traj._index(trial)
+    picks = list(range(0, traj.frames(trial), stride))
+    reference = traj.reference()
+    box = traj.box
+    x, y = traj.x[i], traj.y[i]
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=80)
+    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
+    try:
+        with _writer(tmp, fps) as write:
+            for n, s in enumerate(picks):
+                ax.clear()
+                pos = np.column_stack([x[s], y[s]])
+                snapshot(pos, traj.heading[i, s], traj.layer[i, s], box=box, ax=ax)
+                if box is None:  # a fixed view of the whole flight
+                    ax.set_xlim(np.nanmin(x) - 0.5, np.nanmax(x) + 0.5)
+                    ax.set_ylim(np.nanmin(y) - 0.5, np.nanmax(y) + 0.5)
+                counts = np.bincount(traj.layer[i, s], minlength=4)[1:]
+                deg = _frame_consistency(traj.heading[i, s], traj.layer[i, s], reference)
+                ax.text(
+                    0.02, 0.98,
+                    f"step {int(traj.steps[s])}\nDeg = {deg:.4f}\n"
+                    f"alpha {counts[0]}  beta {counts[1]}  gamma {counts[2]}",
+                    transform=ax.transAxes, va="top", fontsize="small", family="monospace",
+                    bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
+                )  # fmt: skip
+                fig.canvas.draw()
+                write(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+                if progress:
+                    progress(n + 1)
+        os.replace(tmp, out)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+    return len(picks)
+
+
+class _writer:
+    """Frames to a GIF (Pillow, via imageio) or an MP4 (imageio-ffmpeg's ffmpeg)."""
+
+    def __init__(self, path: Path, fps: float) -> None:
+        self.path = path
+        self.fps = fps
+        self.frames: list[np.ndarray] = []
+        self.ffmpeg = None
+
+    def __enter__(self) -> Callable[[np.ndarray], None]:
+        return self.add
+
+    def add(self, frame: np.ndarray) -> None:
+        if self.path.suffix.lower() == ".gif":
+            self.frames.append(frame)
+            return
+        if self.ffmpeg is None:
+            import imageio_ffmpeg
+
+            h, w = frame.shape[:2]
+            self.ffmpeg = imageio_ffmpeg.write_frames(
+                str(self.path), (w, h), fps=self.fps, macro_block_size=1,
+                output_params=["-loglevel", "error"],
+            )  # fmt: skip
+            self.ffmpeg.send(None)
+        self.ffmpeg.send(np.ascontiguousarray(frame))
+
+    def __exit__(self, *exc: object) -> None:
+        if self.ffmpeg is not None:
+            self.ffmpeg.close()
+        elif self.frames and exc[0] is None:
+            import imageio.v3 as iio
+
+            iio.imwrite(self.path, np.stack(self.frames), extension=".gif",
+                        duration=1000.0 / self.fps, loop=0)  # fmt: skip
