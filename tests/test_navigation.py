@@ -244,7 +244,7 @@ def test_bad_input_is_refused(make, message):
 
 
 def test_half_plane_normal_must_be_a_direction():
-    with pytest.raises(ValueError, match="obstacle.normal: got"):
+    with pytest.raises(ValueError, match=r"obstacle\.normal: got"):
         HalfPlane((0.0, 0.0), (0.0, 0.0))
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -68,7 +69,7 @@ def animate(
     fig, ax = plt.subplots(figsize=(6, 6), dpi=80)
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
     try:
-        with _writer(tmp, fps) as write:
+        with _Writer(tmp, fps) as write:
             for n, s in enumerate(picks):
                 ax.clear()
                 pos = np.column_stack([x[s], y[s]])
@@ -86,7 +87,7 @@ def animate(
                     bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
                 )  # fmt: skip
                 fig.canvas.draw()
-                write(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+                write(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())  # type: ignore[attr-defined]
                 if progress:
                     progress(n + 1)
         os.replace(tmp, out)
@@ -96,14 +97,14 @@ def animate(
     return len(picks)
 
 
-class _writer:
+class _Writer:
     """Frames to a GIF (Pillow, via imageio) or an MP4 (imageio-ffmpeg's ffmpeg)."""
 
     def __init__(self, path: Path, fps: float) -> None:
         self.path = path
         self.fps = fps
         self.frames: list[np.ndarray] = []
-        self.ffmpeg = None
+        self.ffmpeg: Any = None
 
     def __enter__(self) -> Callable[[np.ndarray], None]:
         return self.add

@@ -164,8 +164,11 @@ def _write_files(
         matplotlib.use("Agg")
         from flocknav.plots import figure
 
-        every_step = recorded is not None and int(recorded.steps[1] - recorded.steps[0]) == 1 \
-            if recorded is not None and recorded.steps.size > 1 else False
+        every_step = (
+            recorded is not None and int(recorded.steps[1] - recorded.steps[0]) == 1
+            if recorded is not None and recorded.steps.size > 1
+            else False
+        )
         traj = recorded if every_step else plot_run()
         save_figure(figure(traj, int(traj.trials[0])), plot)
         lines.append(f"  figure           {plot}")
@@ -331,7 +334,9 @@ def _progress(total: int, desc: str, quiet: bool) -> Iterator[Callable[[int], No
         return
     from tqdm import tqdm
 
-    bar = tqdm(total=total, unit="trial" if desc != "frames" else "frame", desc=desc, file=sys.stderr)
+    bar = tqdm(
+        total=total, unit="trial" if desc != "frames" else "frame", desc=desc, file=sys.stderr
+    )
     try:
         yield lambda done: bar.update(done - bar.n)
     finally:

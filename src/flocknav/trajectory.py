@@ -84,9 +84,7 @@ class Trajectory:
         if any(r is None for r in recordings):
             raise ValueError("trials: were run without record_every; nothing was recorded")
         config = {"params": asdict(trials.params), "run": asdict(trials.run)}
-        return cls._stack(
-            "align", [r for r in recordings if r is not None], trials, config, None
-        )
+        return cls._stack("align", [r for r in recordings if r is not None], trials, config, None)
 
     @classmethod
     def from_flights(cls, flights: Flights, kind: str = "navigate") -> Trajectory:
@@ -225,9 +223,7 @@ class Trajectory:
     def _index(self, trial: int) -> int:
         where = np.flatnonzero(self.trials == trial)
         if where.size == 0:
-            raise ValueError(
-                f"trial: got {trial}, the file holds trials {self.trials.tolist()}"
-            )
+            raise ValueError(f"trial: got {trial}, the file holds trials {self.trials.tolist()}")
         return int(where[0])
 
     def reference(self) -> float | None:
@@ -246,6 +242,4 @@ def consistency_series(traj: Trajectory, trial: int = 0) -> np.ndarray:
     k = traj.frames(trial)
     ref = traj.reference()
     alpha = traj.layer[i, :k] == 1
-    return np.array(
-        [consistency_degree(traj.heading[i, s], ref, alpha=alpha[s]) for s in range(k)]
-    )
+    return np.array([consistency_degree(traj.heading[i, s], ref, alpha=alpha[s]) for s in range(k)])

@@ -121,7 +121,9 @@ def _layers(s, alpha, layer, box, radius, grid, start, brute, runs):
                     if 0.0 < d2 <= r2:
                         layer[q] = BETA
             continue
-        nr = block_runs(cell_index(x[a], y[a], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy)
+        nr = block_runs(
+            cell_index(x[a], y[a], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy
+        )
         for r in range(nr):
             for q in range(lo[r], hi[r]):
                 if not alpha[q]:
@@ -315,7 +317,9 @@ def _normalise(c, s, u, v):
 
 
 @njit(cache=True, nogil=True)
-def _synchronous_headings(s, alpha, ids, wu, wv, dem_u, dem_v, box, radius, grid, start, brute, runs, nu, nv):
+def _synchronous_headings(
+    s, alpha, ids, wu, wv, dem_u, dem_v, box, radius, grid, start, brute, runs, nu, nv
+):
     """Every new unit heading from the state at step k (eq. 11 as written), before noise.
 
     Row by row of cells, the band of the three rows around it is copied into
@@ -361,7 +365,15 @@ def _synchronous_headings(s, alpha, ids, wu, wv, dem_u, dem_v, box, radius, grid
                 t8 = t0 + (nb + 7) // 8 * 8
                 while p + 1 < p1:
                     ci, si, cj, sj = _sums2(
-                        bx[t0:t4], by[t0:t4], bu[t0:t4], bv[t0:t4], x[p], y[p], x[p + 1], y[p + 1], r2
+                        bx[t0:t4],
+                        by[t0:t4],
+                        bu[t0:t4],
+                        bv[t0:t4],
+                        x[p],
+                        y[p],
+                        x[p + 1],
+                        y[p + 1],
+                        r2,
                     )
                     nu[p] = ci
                     nv[p] = si
@@ -369,7 +381,9 @@ def _synchronous_headings(s, alpha, ids, wu, wv, dem_u, dem_v, box, radius, grid
                     nv[p + 1] = sj
                     p += 2
                 if p < p1:
-                    nu[p], nv[p] = _sums1(bx[t0:t8], by[t0:t8], bu[t0:t8], bv[t0:t8], x[p], y[p], r2)
+                    nu[p], nv[p] = _sums1(
+                        bx[t0:t8], by[t0:t8], bu[t0:t8], bv[t0:t8], x[p], y[p], r2
+                    )
     _normalise(nu, nv, u, v)
     for p in range(n):
         if alpha[p]:
@@ -400,7 +414,24 @@ def _move(s, q, a, b, box, speed):
 
 
 @njit(cache=True, nogil=True)
-def _sequential_sweep(s, alpha, ids, inv, layer, weights, dem_u, dem_v, draws, box, radius, speed, grid, start, brute, runs):
+def _sequential_sweep(
+    s,
+    alpha,
+    ids,
+    inv,
+    layer,
+    weights,
+    dem_u,
+    dem_v,
+    draws,
+    box,
+    radius,
+    speed,
+    grid,
+    start,
+    brute,
+    runs,
+):
     """Algorithm 1 read literally: drones in label order, each updated in place.
 
     Drone i sees the new heading and position of every drone labelled below
@@ -428,7 +459,9 @@ def _sequential_sweep(s, alpha, ids, inv, layer, weights, dem_u, dem_v, draws, b
                 lo[0] = 0
                 hi[0] = n
             else:
-                nr = block_runs(cell_index(x[p], y[p], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy)
+                nr = block_runs(
+                    cell_index(x[p], y[p], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy
+                )
             c = 0.0
             sn = 0.0
             for r in range(nr):
@@ -595,8 +628,22 @@ def run_alignment(
             for q in range(n):
                 inv[ids[q]] = q
             _sequential_sweep(
-                s, al, ids, inv, layer, weights, dem_u, dem_v, draws, box, radius, speed,
-                grid, start, brute, runs,
+                s,
+                al,
+                ids,
+                inv,
+                layer,
+                weights,
+                dem_u,
+                dem_v,
+                draws,
+                box,
+                radius,
+                speed,
+                grid,
+                start,
+                brute,
+                runs,
             )
         else:
             for q in range(n):

@@ -26,7 +26,9 @@ def _build(data: dict[str, Any], table: dict[str, type], what: str) -> Any:
     allowed = {f.name for f in fields(cls)}
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ValueError(f"{what}: unknown key {unknown[0]!r} for {kind}; allowed: {sorted(allowed)}")
+        raise ValueError(
+            f"{what}: unknown key {unknown[0]!r} for {kind}; allowed: {sorted(allowed)}"
+        )
     for key, value in data.items():
         if isinstance(value, list):
             data[key] = tuple(tuple(v) if isinstance(v, list) else v for v in value)
