@@ -684,3 +684,57 @@ def animate(
     with _progress(frames, "frames", quiet) as progress:
         done = render(traj, output, trial=trial, stride=stride, fps=fps, progress=progress)
     typer.echo(f"flocknav animate: {done} frames of trial {trial} ({traj.kind}) -> {output}")
+
+
+@app.command()
+def reproduce(
+    names: Annotated[
+        list[str] | None,
+        typer.Argument(help="table1, fig3 ... fig10, or all", show_default=False),
+    ] = None,
+    quick: Annotated[bool, typer.Option(help="Fewer trials and coarser grids")] = False,
+    trials: Annotated[int | None, typer.Option(help="Trials per point (overrides)")] = None,
+    seed: Annotated[int, typer.Option(help="Root seed of every experiment")] = 0,
+    workers: Annotated[
+        int | None, typer.Option(help="Parallel workers [default: all cores]")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Result folder")] = Path("results"),
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Rerun the paper's experiments: NAME.parquet, NAME.json, NAME.png and report.md in OUT."""
+    import time
+
+    from flocknav.experiments import EXPERIMENTS, Settings, resolve_names, write_outcome
+    from flocknav.experiments.report import write_report
+
+    try:
+        chosen = resolve_names(list(names or []))
+        if trials is not None:
+            check_int("trials", trials, minimum=1)
+        check_int("seed", seed, minimum=0)
+        if workers is not None:
+            check_int("workers", workers, minimum=1)
+        require("reproduce", "all", "matplotlib")
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"out: {str(out)!r} exists and is not a folder")
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    for name in chosen:
+        begin = time.perf_counter()
+        with _progress(0, name, quiet) as bar:
+            settings = Settings(
+                quick=quick,
+                trials=trials,
+                seed=seed,
+                workers=workers,
+                progress=bar,
+            )
+            outcome = EXPERIMENTS[name](settings)
+        write_outcome(outcome, out)
+        seconds = time.perf_counter() - begin
+        typer.echo(f"{name:7s} {seconds:7.1f} s  -> {out / name}.{{parquet,json,png}}")
+    report = write_report(out, chosen, quick)
+    typer.echo(f"report  {report}")

@@ -1,0 +1,109 @@
+"""Every experiment of the paper runs in its quick variant and writes what it documents."""
+
+from __future__ import annotations
+
+import json
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from flocknav.cli import app
+from flocknav.experiments import EXPERIMENTS, Settings, resolve_names, write_outcome
+from flocknav.experiments.weights import saturation
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    result = runner.invoke(
+        app, ["reproduce", "all", "--quick", "--trials", "3", "--out", str(out), "--quiet"]
+    )
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_every_module_registers_its_experiments():
+    import pkgutil
+
+    import flocknav.experiments as pkg
+
+    modules = {m.name for m in pkgutil.iter_modules(pkg.__path__)} - {"common", "report"}
+    registered = {fn.__module__.rsplit(".", 1)[1] for fn in EXPERIMENTS.values()}
+    assert modules == registered
+    assert list(EXPERIMENTS) == ["table1", *[f"fig{k}" for k in range(3, 11)]]
+
+
+@pytest.mark.parametrize("name", list(EXPERIMENTS))
+def test_each_experiment_writes_three_files(results, name):
+    for suffix in (".parquet", ".json", ".png"):
+        assert (results / f"{name}{suffix}").stat().st_size > 0
+    table = pd.read_parquet(results / f"{name}.parquet")
+    assert len(table) > 0 and "trial" in table.columns
+
+
+def test_table1_json_has_the_documented_keys(results):
+    rows = json.loads((results / "table1.json").read_text())
+    keys = {"agents", "box", "model", "trials", "converged_fraction", "mean", "p25", "p50", "p75"}
+    assert len(rows) == 9 and all(keys <= set(r) for r in rows)
+    assert {r["model"] for r in rows} == {"vem", "vem-alpha", "wvem"}
+    assert all(r["trials"] == 3 and 0 <= r["converged_fraction"] <= 1 for r in rows)
+    wvem = [r for r in rows if r["model"] == "wvem"]
+    assert all(r["reached_reference"] == 1.0 for r in wvem)
+    vem = [r for r in rows if r["model"] == "vem"]
+    assert all(r["reached_reference"] == 0.0 for r in vem)
+
+
+def test_sweep_summaries(results):
+    fig5 = json.loads((results / "fig5.json").read_text())
+    assert {"points", "optimum", "saturation"} <= set(fig5)
+    assert fig5["optimum"] in [p["k_alpha"] for p in fig5["points"]]
+    fig6 = json.loads((results / "fig6.json").read_text())
+    assert {"points", "optimum_a", "optimum_b"} <= set(fig6)
+    fig8 = json.loads((results / "fig8.json").read_text())
+    assert fig8["optimal_radius"] in [p["radius"] for p in fig8["points"]]
+    small = [p for p in fig8["points"] if p["radius"] <= 0.3]
+    assert all(p["converged_fraction"] < 1 for p in small)  # clusters, no global alignment
+
+
+def test_flight_summaries(results):
+    fig9 = json.loads((results / "fig9.json").read_text())
+    assert set(fig9["followers_mean"]) == {"1", "16"}
+    fig10 = json.loads((results / "fig10.json").read_text())
+    assert set(fig10["dis"]) == {"on", "off"} and set(fig10["closest_approach"]) == {"on", "off"}
+    assert fig10["closest_approach"]["on"] > 0
+
+
+def test_report_gathers_everything(results):
+    report = (results / "report.md").read_text()
+    for name in EXPERIMENTS:
+        assert f"]({name}.png)" in report
+    assert "| 201 | 7 | wvem | 238.57 |" in report
+
+
+def test_saturation_rule():
+    found = saturation([1, 2, 3, 4, 5], [100.0, 60.0, 52.0, 50.0, 51.0])
+    assert found["optimum"] == 4 and found["saturation"] == 3
+    assert saturation([1], [None])["optimum"] is None
+
+
+def test_names_are_checked():
+    assert resolve_names(["fig3", "all"])[0] == "fig3"
+    with pytest.raises(ValueError, match="names: got 'fig2'"):
+        resolve_names(["fig2"])
+    result = runner.invoke(app, ["reproduce", "fig11"])
+    assert result.exit_code == 2 and result.stderr.startswith("error: names: got 'fig11'")
+    result = runner.invoke(app, ["reproduce", "fig3", "--trials", "0"])
+    assert result.exit_code == 2 and "trials: got 0" in result.stderr
+
+
+def test_outcome_files_are_replaced_atomically(tmp_path):
+    outcome = EXPERIMENTS["fig7"](Settings(quick=True))
+    write_outcome(outcome, tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig7.json", "fig7.parquet", "fig7.png"]
