@@ -51,11 +51,15 @@ def swarms(draw):
     alpha = rng.random(n) < draw(st.sampled_from([0.0, 0.02, 0.2]))
     dem = rng.uniform(-np.pi, np.pi, n)
     steps = draw(st.integers(1, 3))
+    update = draw(st.sampled_from(["synchronous", "sequential"]))
     if n > 3 and draw(st.booleans()):
-        # Coincident drones, for one step only: afterwards they can end up
-        # 1e-17 apart, where rounding alone decides whether they see each other.
+        # Coincident drones, for one synchronous step only. Later (and within a
+        # sequential sweep, once the first of them has moved) they can stand
+        # 1e-17 apart, or exactly one step apart with speed == radius, where
+        # rounding alone decides whether they see each other.
         x[1], y[1] = x[0], y[0]
         steps = 1
+        update = "synchronous"
     return dict(
         x=x, y=y, th=th, alpha=alpha, dem=dem, box=box,
         radius=draw(st.floats(0.1, 4.0)),
@@ -64,7 +68,7 @@ def swarms(draw):
         steps=steps,
         noise=draw(st.sampled_from([0.0, 0.3, 2 * np.pi])),
         seed=draw(st.integers(0, 1000)),
-        update=draw(st.sampled_from(["synchronous", "sequential"])),
+        update=update,
     )  # fmt: skip
 
 

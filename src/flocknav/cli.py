@@ -327,18 +327,26 @@ def align(
 
 
 @contextmanager
-def _progress(total: int, desc: str, quiet: bool) -> Iterator[Callable[[int], None] | None]:
-    """A tqdm bar on stderr (only on a terminal and unless quiet), as a progress callback."""
+def _progress(total: int, desc: str, quiet: bool) -> Iterator[Callable[..., None] | None]:
+    """A tqdm bar on stderr (only on a terminal and unless quiet), as a progress callback.
+
+    The callback takes the number done and, optionally, a new total.
+    """
     if quiet or not sys.stderr.isatty():
         yield None
         return
     from tqdm import tqdm
 
-    bar = tqdm(
-        total=total, unit="trial" if desc != "frames" else "frame", desc=desc, file=sys.stderr
-    )
+    unit = "frame" if desc == "frames" else "trial"
+    bar = tqdm(total=total or None, unit=unit, desc=desc, file=sys.stderr)
+
+    def update(done: int, new_total: int | None = None) -> None:
+        if new_total is not None and bar.total != new_total:
+            bar.reset(total=new_total)
+        bar.update(done - bar.n)
+
     try:
-        yield lambda done: bar.update(done - bar.n)
+        yield update
     finally:
         bar.close()
 
