@@ -18,7 +18,8 @@ from typing import Annotated, Any
 
 import typer
 
-from flocknav.params import PAPER_DENSITY, AlignmentParams, RunParams, box_for_density, check_int
+from flocknav.params import PAPER_DENSITY, AlignmentParams, RunParams, check_int
+from flocknav.setups import BATCH_KEYS, KEYS, build
 
 app = typer.Typer(
     add_completion=False,
@@ -29,31 +30,9 @@ app = typer.Typer(
 
 TABLE_SUFFIXES = (".parquet", ".pq", ".csv")
 
-# Every option of `align` that a config file may set, with its type.
-ALIGN_KEYS: dict[str, type] = {
-    "model": str,
-    "agents": int,
-    "box": float,
-    "density": float,
-    "radius": float,
-    "speed": float,
-    "noise": float,
-    "k_alpha": float,
-    "k_beta": float,
-    "k_gamma": float,
-    "informed": int,
-    "reference": float,
-    "update": str,
-    "boundary": str,
-    "threshold": float,
-    "patience": int,
-    "max_steps": int,
-    "trials": int,
-    "seed": int,
-    "workers": int,
-    "record_every": int,
-}
-_RUN_KEYS = ("threshold", "patience", "max_steps")
+ALIGN_KEYS = {**KEYS["align"], **BATCH_KEYS}
+NAVIGATE_KEYS = {**KEYS["navigate"], **BATCH_KEYS}
+AVOID_KEYS = {**KEYS["avoid"], **BATCH_KEYS}
 
 
 def _fail(message: str) -> typer.Exit:
@@ -180,19 +159,12 @@ def resolve_align(
 ) -> tuple[AlignmentParams, RunParams, dict[str, Any]]:
     """Merge a config file under the given options and build the parameters.
 
-    Returns ``(params, run, batch)`` with batch = trials, seed, workers.
+    Returns ``(params, run, batch)`` with batch = trials, seed, workers, record_every.
     """
     merged = _merge(options, config, ALIGN_KEYS)
-    model = merged.pop("model", "wvem")
-    density = merged.pop("density", None)
-    if "box" in merged and density is not None:
-        raise ValueError("density: give either box or density, not both")
-    agents = merged.get("agents", AlignmentParams.agents)
-    if "box" not in merged:
-        merged["box"] = box_for_density(agents, PAPER_DENSITY if density is None else density)
     batch = _batch(merged, trials=100, record_every=10)
-    run = RunParams(**{k: merged.pop(k) for k in _RUN_KEYS if k in merged})
-    return AlignmentParams.for_model(model, **merged), run, batch
+    params, run = build("align", merged)
+    return params, run, batch
 
 
 def _format(value: float | None, digits: int = 2) -> str:
@@ -375,46 +347,14 @@ def main() -> None:
     app()
 
 
-# Options shared by `navigate` and `avoid` (the flocking model, SPEC section 5).
-FLOCK_KEYS: dict[str, type] = {
-    "agents": int,
-    "speed": float,
-    "radius": float,
-    "noise": float,
-    "k_alpha": float,
-    "k_beta": float,
-    "k_gamma": float,
-    "c_align": float,
-    "r_align": float,
-    "c_rep": float,
-    "r_rep": float,
-    "c_att": float,
-    "r_att": float,
-    "v_max": float,
-    "informed": int,
-    "regulation": bool,
-    "max_steps": int,
-    "safety": float,
-    "trials": int,
-    "seed": int,
-    "workers": int,
-    "record_every": int,
-}
-NAVIGATE_KEYS = {**FLOCK_KEYS, "width": float, "height": float, "laps": int}
-AVOID_KEYS = {**FLOCK_KEYS, "wall": float, "detection": float, "avoid_heading": float, "t_dis": int}
-_SCENARIO_KEYS = ("max_steps", "safety", "laps", "t_dis")
-
-
-def _flock_options(merged: dict[str, Any], scenario_defaults: Any) -> tuple[Any, dict[str, Any]]:
-    from dataclasses import replace
-
-    from flocknav.navigation import FlockingParams
-
+def _resolve_flight(
+    kind: str, options: dict[str, Any], config: Path | None
+) -> tuple[Any, dict[str, Any]]:
+    """``(params, batch)`` for a flight command; batch holds the scenario too."""
+    merged = _merge(options, config, NAVIGATE_KEYS if kind == "navigate" else AVOID_KEYS)
     batch = _batch(merged, trials=10, record_every=1)
-    scenario = replace(
-        scenario_defaults, **{k: merged.pop(k) for k in _SCENARIO_KEYS if k in merged}
-    )
-    return FlockingParams(**merged), {**batch, "scenario": scenario}
+    params, scenario = build(kind, merged)
+    return params, {**batch, "scenario": scenario}
 
 
 def _flight_header(command: str, params: Any, batch: dict[str, Any]) -> list[str]:
@@ -489,18 +429,10 @@ def navigate(
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Flocking navigation: only drone 0 knows the rectangular path (paper 4.3.1, Figure 9)."""
-    from dataclasses import replace
-
-    from flocknav.navigation import navigation_scenario
-    from flocknav.scenarios.paths import rectangle
-
     options = dict(locals())
     try:
         _check_files(out, record, plot)
-        merged = _merge(options, config, NAVIGATE_KEYS)
-        size = {k: merged.pop(k) for k in ("width", "height") if k in merged}
-        scenario = replace(navigation_scenario(), path=rectangle(**size))
-        params, batch = _flock_options(merged, scenario)
+        params, batch = _resolve_flight("navigate", options, config)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     _fly("navigate", params, batch, (out, record, plot), as_json, quiet, _navigate_report)
@@ -586,23 +518,10 @@ def avoid(
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
     """Obstacle avoidance at the wall x = 13, with or without layer regulation (paper 4.3.2)."""
-    import math
-    from dataclasses import replace
-
-    from flocknav.navigation import avoidance_scenario
-    from flocknav.scenarios.obstacles import wall as make_wall
-
     options = dict(locals())
     try:
         _check_files(out, record, plot)
-        merged = _merge(options, config, AVOID_KEYS)
-        obstacle = make_wall(
-            merged.pop("wall", 13.0),
-            detection=merged.pop("detection", 1.0),
-            heading=merged.pop("avoid_heading", math.pi / 2),
-        )
-        scenario = replace(avoidance_scenario(), obstacles=(obstacle,))
-        params, batch = _flock_options(merged, scenario)
+        params, batch = _resolve_flight("avoid", options, config)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     _fly("avoid", params, batch, (out, record, plot), as_json, quiet, _avoid_report)
