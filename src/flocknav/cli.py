@@ -309,7 +309,7 @@ def _progress(total: int, desc: str, quiet: bool) -> Iterator[Callable[..., None
         return
     from tqdm import tqdm
 
-    unit = "frame" if desc == "frames" else "trial"
+    unit = {"frames": "frame", "chunks": "chunk"}.get(desc, "trial")
     bar = tqdm(total=total or None, unit=unit, desc=desc, file=sys.stderr)
 
     def update(done: int, new_total: int | None = None) -> None:
@@ -665,3 +665,67 @@ def reproduce(
         typer.echo(f"{name:7s} {seconds:7.1f} s  -> {out / name}.{{parquet,json,png}}")
     report = write_report(out, chosen, quick)
     typer.echo(f"report  {report}")
+
+
+def _dask_executor(address: str, workers: int | None) -> Any:
+    """A concurrent.futures executor on a Dask cluster (``local`` starts a LocalCluster)."""
+    require("scheduler", "cluster", "distributed")
+    from distributed import Client, LocalCluster
+
+    try:
+        if address == "local":
+            cluster = LocalCluster(  # type: ignore[no-untyped-call]
+                n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                dashboard_address=None,
+            )  # fmt: skip
+            client = Client(cluster)  # type: ignore[no-untyped-call]
+        else:
+            client = Client(address, timeout=10)  # type: ignore[no-untyped-call]
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"scheduler: cannot reach {address!r}: {exc}") from None
+    return client
+
+
+@app.command("sweep")
+def sweep_command(
+    config: Annotated[Path, typer.Argument(help="TOML sweep: kind, trials, [fixed], [grid]")],
+    out: Annotated[Path, typer.Option(help="Result folder (resumes when rerun)")] = Path("sweep"),
+    workers: Annotated[
+        int | None, typer.Option(help="Local processes [default: all cores]")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler ADDRESS, or 'local' for a LocalCluster")
+    ] = None,
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Sweep a grid of parameters times n trials; results are written chunk by chunk."""
+    import time
+
+    from flocknav.sweeps import load_spec, pending, sweep
+
+    begin = time.perf_counter()
+    client = None
+    try:
+        if workers is not None:
+            check_int("workers", workers, minimum=1)
+        spec = load_spec(config)
+        todo = pending(spec, out)
+        if scheduler is not None:
+            client = _dask_executor(scheduler, workers)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    try:
+        with _progress(spec.chunks, "chunks", quiet) as bar:
+            table = sweep(
+                spec, out, workers=workers, progress=bar,
+                executor=client.get_executor() if client is not None else None,
+            )  # fmt: skip
+    finally:
+        if client is not None:
+            client.close()
+    failed = int((table["status"] != "ok").sum())
+    typer.echo(
+        f"flocknav sweep: {spec.kind}, {len(spec.values())} points x {spec.trials} trials = "
+        f"{len(table)} rows in {spec.chunks} chunks ({spec.chunks - len(todo)} already done) "
+        f"-> {out}  ({time.perf_counter() - begin:.1f} s, {failed} failed)"
+    )
