@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import re
-import shlex
 import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -16,16 +17,6 @@ README = (ROOT / "README.md").read_text()
 
 def blocks(language: str) -> list[str]:
     return re.findall(rf"```{language}\n(.*?)```", README, flags=re.S)
-
-
-def flocknav_commands() -> list[str]:
-    commands = []
-    for block in blocks("bash"):
-        for line in block.splitlines():
-            for part in line.split("&&"):
-                if part.strip().startswith("flocknav "):
-                    commands.append(part.strip())
-    return commands
 
 
 def test_readme_has_the_two_quick_start_commands_and_ci_runs_the_test_one():
@@ -41,23 +32,28 @@ def test_python_examples_run(code):
     exec(compile(code, "README.md", "exec"), {})
 
 
-def test_command_examples_run_in_order(tmp_path):
-    # In one scratch folder, in README order: later commands read what earlier ones wrote.
-    expected = {
-        "align": "converged",
-        "navigate": "followers",
-        "avoid": "Dis (eq. 24)",
-        "animate": "frames of trial 0",
-    }
-    commands = flocknav_commands()
-    assert len(commands) >= 8
-    for command in commands:
-        args = shlex.split(command)[1:]
-        done = subprocess.run([sys.executable, "-m", "flocknav", *args], capture_output=True,
-                              text=True, check=False, cwd=tmp_path)  # fmt: skip
-        assert done.returncode == 0, (command, done.stderr)
-        if "--json" not in args:
-            assert expected[args[0]] in done.stdout, command
-        if args[:3] == ["align", "--model", "wvem"] and "--trials" in args:
-            assert "converged        100/100" in done.stdout
+def test_shell_examples_run_in_order(tmp_path):
+    # In one scratch folder, in README order (later blocks read what earlier
+    # ones wrote), with this interpreter's flocknav first on PATH. Install
+    # lines are not rerun: the flocknav commands that follow them are.
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    ran = []
+    for block in blocks("bash"):
+        if "pip install" in block:
+            parts = [p.strip() for line in block.splitlines() for p in line.split("&&")]
+            script = "\n".join(p for p in parts if p.startswith("flocknav "))
+        else:
+            script = block
+        if not script.strip():
+            continue
+        done = subprocess.run(["bash", "-e", "-c", script], capture_output=True, text=True,
+                              check=False, cwd=tmp_path, env=env)  # fmt: skip
+        assert done.returncode == 0, (script, done.stderr)
+        ran.append(done.stdout)
+    output = "\n".join(ran)
+    assert "converged        100/100" in output  # the quick start's WVEM run
+    for figure in ("followers        mean", "Dis (eq. 24)", "frames of trial 0", "report  "):
+        assert figure in output
     assert (tmp_path / "runs" / "align.gif").stat().st_size > 10_000
+    assert (tmp_path / "results" / "report.md").exists()
+    assert len(pd.read_parquet(tmp_path / "runs" / "kalpha")) == 8 * 20
