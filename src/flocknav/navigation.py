@@ -291,19 +291,11 @@ def initial_flock(
 def _component(
     positions: np.ndarray, radius: float, box: float | None, roots: np.ndarray
 ) -> np.ndarray:
-    from flocknav.neighbours import neighbours
+    """The drones connected to any of ``roots`` through links of length <= radius."""
+    from flocknav.neighbours import components, neighbours
 
-    offsets, indices = neighbours(positions, radius, box)
-    seen = np.zeros(positions.shape[0], bool)
-    stack = [int(i) for i in np.flatnonzero(roots)]
-    seen[stack] = True
-    while stack:
-        i = stack.pop()
-        for j in indices[offsets[i] : offsets[i + 1]]:
-            if not seen[j]:
-                seen[j] = True
-                stack.append(int(j))
-    return seen
+    label = components(*neighbours(positions, radius, box))
+    return np.isin(label, label[roots])
 
 
 def run_flight(

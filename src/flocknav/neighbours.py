@@ -43,3 +43,27 @@ def neighbours(
     y = np.ascontiguousarray(pos[:, 1])
     offsets, indices = neighbour_lists(x, y, side, float(radius))
     return np.asarray(offsets), np.asarray(indices)
+
+
+def components(offsets: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """Connected-component label (0, 1, ...) of every drone of a neighbour graph.
+
+    >>> components(np.array([0, 1, 2, 2]), np.array([1, 0])).tolist()
+    [0, 0, 1]
+    """
+    n = offsets.size - 1
+    label = np.full(n, -1, dtype=np.int64)
+    count = 0
+    for root in range(n):
+        if label[root] >= 0:
+            continue
+        label[root] = count
+        stack = [root]
+        while stack:
+            i = stack.pop()
+            for j in indices[offsets[i] : offsets[i + 1]]:
+                if label[j] < 0:
+                    label[j] = count
+                    stack.append(int(j))
+        count += 1
+    return label

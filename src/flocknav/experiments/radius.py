@@ -23,7 +23,7 @@ def run_fig7(settings: Settings) -> Outcome:
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    from flocknav.neighbours import neighbours
+    from flocknav.neighbours import components, neighbours
     from flocknav.plots import snapshot
 
     radii = (0.1, 0.2, 0.3)
@@ -38,7 +38,7 @@ def run_fig7(settings: Settings) -> Outcome:
         snapshot(
             pos, th, lay, box=params.box, radius=r, title=f"r = {r:g}, k = {rec.steps[-1]}", ax=ax
         )
-        clusters = _clusters(*neighbours(pos, r, params.box))
+        clusters = int(components(*neighbours(pos, r, params.box)).max()) + 1
         aligned = int((np.abs(np.angle(np.exp(1j * (th - params.reference)))) < 0.05).sum())
         summary[f"r={r:g}"] = {
             "clusters": clusters,
@@ -60,26 +60,6 @@ def run_fig7(settings: Settings) -> Outcome:
             )
         )
     return Outcome("fig7", pd.concat(rows, ignore_index=True), summary, fig)
-
-
-def _clusters(offsets: np.ndarray, indices: np.ndarray) -> int:
-    """Connected components of a neighbour graph."""
-    n = offsets.size - 1
-    seen = np.zeros(n, bool)
-    count = 0
-    for root in range(n):
-        if seen[root]:
-            continue
-        count += 1
-        stack = [root]
-        seen[root] = True
-        while stack:
-            i = stack.pop()
-            for j in indices[offsets[i] : offsets[i + 1]]:
-                if not seen[j]:
-                    seen[j] = True
-                    stack.append(int(j))
-    return count
 
 
 def run_fig8(settings: Settings) -> Outcome:
