@@ -159,6 +159,11 @@ def test_cli_record_plot_and_animate(tmp_path):
     result = runner.invoke(app, ["animate", str(nc), "-o", str(gif), "--stride", "5", "--quiet"])
     assert result.exit_code == 0, result.output
     assert "frames of trial 0" in result.stdout and gif.exists()
+    again = tmp_path / "again.pdf"
+    result = runner.invoke(app, ["plot", str(nc), "-o", str(again), "--trial", "1"])
+    assert result.exit_code == 0 and again.stat().st_size > 1000
+    result = runner.invoke(app, ["plot", str(nc), "-o", str(again), "--trial", "7"])
+    assert result.exit_code == 2 and "trial: got 7" in result.stderr
     result = runner.invoke(
         app, ["avoid", "--trials", "1", "--quiet", "--plot", str(tmp_path / "b.svg")]
     )

@@ -729,3 +729,28 @@ def sweep_command(
         f"{len(table)} rows in {spec.chunks} chunks ({spec.chunks - len(todo)} already done) "
         f"-> {out}  ({time.perf_counter() - begin:.1f} s, {failed} failed)"
     )
+
+
+@app.command()
+def plot(
+    trajectory: Annotated[Path, typer.Argument(help="A trajectory file written by --record")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="FILE.png, .pdf or .svg")],
+    trial: Annotated[int, typer.Option(help="Which trial of the file")] = 0,
+) -> None:
+    """Draw a recorded run's natural figure without rerunning it."""
+    from flocknav.trajectory import Trajectory
+
+    try:
+        _check_files(None, None, output)
+        require("plot", "io", "xarray", "h5netcdf")
+        traj = Trajectory.read(trajectory)
+        traj.frames(trial)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from flocknav.plots import figure
+
+    save_figure(figure(traj, trial), output)
+    typer.echo(f"flocknav plot: trial {trial} ({traj.kind}) -> {output}")
