@@ -140,3 +140,18 @@ def test_recorded_series_lie_in_the_unit_interval():
     assert r.series is not None
     assert ((r.series.consistency >= 0) & (r.series.consistency <= 1)).all()
     assert ((r.series.polarisation >= 0) & (r.series.polarisation <= 1 + 1e-12)).all()
+
+
+def test_a_bipartite_vem_pair_never_aligns():
+    # The counter-example to "a connected VEM flock aligns": a drone never
+    # counts itself (b_ii = 0), so two drones that only see each other swap
+    # headings for ever. The property holds for graphs with odd cycles (above).
+    from flocknav import State
+
+    state = State(np.array([[1.0, 1.0], [1.5, 1.0]]), np.array([0.0, 2.0]), np.zeros(2, bool),
+                  np.zeros(2))  # fmt: skip
+    p = AlignmentParams(agents=2, box=10.0, informed=0, speed=0.0)
+    r = run_trial(p, RunParams(max_steps=501, record_series=True, threshold=0.99), state=state)
+    assert not r.converged
+    assert r.final.headings == pytest.approx([2.0, 0.0], abs=1e-12)  # an odd number of swaps
+    assert r.series is not None and np.allclose(r.series.polarisation, np.cos(1.0))
