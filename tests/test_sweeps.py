@@ -169,3 +169,26 @@ def test_cli_sweep_and_mismatch(tmp_path):
     result = runner.invoke(app, ["sweep", str(cfg), "--out", str(out)])
     assert result.exit_code == 2 and "another sweep" in result.stderr
     assert Path(out / "_sweep.json").exists()
+
+
+_REAL_RUN_CHUNK = sweeps.run_chunk
+_CRASH_MARKER: list[Path] = []
+
+
+def _dying_run_chunk(spec, index):
+    """The first chunk to find the marker kills its worker outright (as an OOM kill would)."""
+    try:
+        _CRASH_MARKER[0].unlink()
+    except FileNotFoundError:
+        return _REAL_RUN_CHUNK(spec, index)
+    os._exit(1)
+
+
+def test_a_dead_worker_is_retried(tmp_path, monkeypatch, reference):
+    # Worker processes are forked, so they see the patched function and marker.
+    marker = tmp_path / "crash-once"
+    marker.write_text("")
+    _CRASH_MARKER[:] = [marker]
+    monkeypatch.setattr(sweeps, "run_chunk", _dying_run_chunk)
+    table = sweep(SPEC, tmp_path / "out", workers=2)
+    assert not marker.exists() and same(table, reference)

@@ -35,7 +35,6 @@ import numpy as np
 from numba import njit
 
 from flocknav.kernels.grid import (
-    bin_points,
     block_runs,
     cell_index,
     grid_shape,
@@ -70,22 +69,40 @@ def wrap_angle(t):
 
 
 @njit(cache=True, nogil=True)
-def _resort(s, alpha, ids, grid, cell, order, start, tmp_f, tmp_b, tmp_i):
-    """Sort the internal state by cell, in place (``start`` then indexes cells)."""
+def _resort(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
+    """Sort the state by cell into ``*_to`` (``start`` then indexes cells).
+
+    A stable counting sort, as :func:`~flocknav.kernels.grid.bin_points`,
+    but each drone is moved once, straight to its place, instead of through
+    an order array and a gather per row; and the cell side's reciprocal is
+    multiplied instead of divided by. A drone within rounding of a cell edge
+    may then land in the cell next to :func:`cell_index`'s, which the cells'
+    1e-9 margin absorbs: drones within the radius stay in adjacent cells.
+    """
     mx, my, h, x0, y0 = grid
     n = s.shape[1]
-    bin_points(s[_X], s[_Y], mx, my, h, x0, y0, cell, start, order)
-    for row in range(_NROW):
-        src = s[row]
-        for q in range(n):
-            tmp_f[q] = src[order[q]]
-        src[:] = tmp_f
-    for q in range(n):
-        tmp_b[q] = alpha[order[q]]
-    alpha[:] = tmp_b
-    for q in range(n):
-        tmp_i[q] = ids[order[q]]
-    ids[:] = tmp_i
+    x = s[_X]
+    y = s[_Y]
+    inv_h = 1.0 / h
+    ncell = mx * my
+    start[: ncell + 1] = 0
+    for i in range(n):
+        cx = min(max(int((x[i] - x0) * inv_h), 0), mx - 1)
+        cy = min(max(int((y[i] - y0) * inv_h), 0), my - 1)
+        c = cy * mx + cx
+        cell[i] = c
+        start[c + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:ncell].copy()
+    for i in range(n):
+        c = cell[i]
+        q = fill[c]
+        fill[c] = q + 1
+        for row in range(_NROW):
+            s_to[row, q] = s[row, i]
+        alpha_to[q] = alpha[i]
+        ids_to[q] = ids[i]
 
 
 @njit(cache=True, nogil=True)
@@ -122,7 +139,15 @@ def _layers(s, alpha, layer, box, radius, grid, start, brute, runs):
                         layer[q] = BETA
             continue
         nr = block_runs(
-            cell_index(x[a], y[a], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy
+            cell_index(x[a], y[a], mx, my, h, x0, y0),
+            mx,
+            my,
+            box,
+            start,
+            lo,
+            hi,
+            sx,
+            sy,
         )
         for r in range(nr):
             for q in range(lo[r], hi[r]):
@@ -460,7 +485,15 @@ def _sequential_sweep(
                 hi[0] = n
             else:
                 nr = block_runs(
-                    cell_index(x[p], y[p], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy
+                    cell_index(x[p], y[p], mx, my, h, x0, y0),
+                    mx,
+                    my,
+                    box,
+                    start,
+                    lo,
+                    hi,
+                    sx,
+                    sy,
                 )
             c = 0.0
             sn = 0.0
@@ -559,11 +592,11 @@ def run_alignment(
     ids = np.arange(n)
     inv = np.empty(n, np.int64)
     cell = np.empty(n, np.int64)
-    order = np.empty(n, np.int64)
     layer = np.empty(n, np.int64)
-    tmp_f = np.empty(n)
-    tmp_b = np.empty(n, np.bool_)
-    tmp_i = np.empty(n, np.int64)
+    # The sort moves the state into these, and they swap roles.
+    s_to = np.empty_like(s)
+    al_to = np.empty_like(al)
+    ids_to = np.empty_like(ids)
     wu = np.empty(n)
     wv = np.empty(n)
     nu = np.empty(n)
@@ -589,7 +622,10 @@ def run_alignment(
         if not brute:
             if start.shape[0] < mx * my + 1:
                 start = np.empty(mx * my + 1, np.int64)
-            _resort(s, al, ids, grid, cell, order, start, tmp_f, tmp_b, tmp_i)
+            _resort(s, al, ids, grid, cell, start, s_to, al_to, ids_to)
+            s, s_to = s_to, s
+            al, al_to = al_to, al
+            ids, ids_to = ids_to, ids
         n_alpha = _layers(s, al, layer, box, radius, grid, start, brute, runs)
         exact = record or k >= max_steps
         deg, phi = _consistency(s, al, n_alpha, ref_u, ref_v, threshold, exact)
@@ -651,7 +687,21 @@ def run_alignment(
                 wu[q] = w * s[_U, q]
                 wv[q] = w * s[_V, q]
             _synchronous_headings(
-                s, al, ids, wu, wv, dem_u, dem_v, box, radius, grid, start, brute, runs, nu, nv
+                s,
+                al,
+                ids,
+                wu,
+                wv,
+                dem_u,
+                dem_v,
+                box,
+                radius,
+                grid,
+                start,
+                brute,
+                runs,
+                nu,
+                nv,
             )
             for q in range(n):
                 a = nu[q]
