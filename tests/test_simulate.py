@@ -106,3 +106,9 @@ def test_progress_is_reported_for_every_trial():
     seen: list[int] = []
     run_trials(AlignmentParams(agents=30, box=2.7), trials=5, workers=2, progress=seen.append)
     assert sorted(seen) == [1, 2, 3, 4, 5]
+
+
+def test_a_given_state_must_match_the_informed_count():
+    state = State(np.zeros((3, 2)), np.zeros(3), np.array([True, False, False]), np.zeros(3))
+    with pytest.raises(ValueError, match="state: has 1 alpha drones, params.informed is 0"):
+        run_trial(AlignmentParams(agents=3, box=1.0, informed=0), state=state)

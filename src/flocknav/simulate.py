@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from flocknav.metrics import consistency_degree, polarisation
 from flocknav.params import AlignmentParams, RunParams, check_int
 from flocknav.state import State, paper_initial_state
 
@@ -133,7 +134,7 @@ class TrialResult:
 
     Attributes:
         trial: index of the trial's stream under ``seed``.
-        seed: the root seed (None when the trial ran from a given state).
+        seed: the root seed of the trial's stream (initial state and noise).
         converged: whether Deg settled (eq. 23) within ``max_steps``.
         k_con: the convergence time, or None when censored (never a number
             that looks like a time).
@@ -148,7 +149,7 @@ class TrialResult:
     """
 
     trial: int
-    seed: int | None
+    seed: int
     converged: bool
     k_con: int | None
     steps: int
@@ -186,6 +187,11 @@ def run_trial(
         state = paper_initial_state(params, rng)
     elif state.agents != params.agents:
         raise ValueError(f"state: has {state.agents} drones, params.agents is {params.agents}")
+    elif int(state.alpha.sum()) != params.informed:
+        raise ValueError(
+            f"state: has {int(state.alpha.sum())} alpha drones, params.informed is "
+            f"{params.informed}"
+        )
     n = params.agents
     x = state.positions[:, 0].copy()
     y = state.positions[:, 1].copy()
@@ -212,7 +218,6 @@ def run_trial(
         deg, phi, counts, every, snap_x, snap_y, snap_th, snap_layer,
     )  # fmt: skip
     final = State(np.column_stack([x, y]), theta, state.alpha.copy(), state.demanded.copy())
-    from flocknav.metrics import consistency_degree, polarisation
 
     series = None
     if run.record_series:
