@@ -110,5 +110,5 @@ def test_progress_is_reported_for_every_trial():
 
 def test_a_given_state_must_match_the_informed_count():
     state = State(np.zeros((3, 2)), np.zeros(3), np.array([True, False, False]), np.zeros(3))
-    with pytest.raises(ValueError, match="state: has 1 alpha drones, params.informed is 0"):
+    with pytest.raises(ValueError, match=r"state: has 1 alpha drones, params\.informed is 0"):
         run_trial(AlignmentParams(agents=3, box=1.0, informed=0), state=state)
