@@ -59,12 +59,11 @@ NUMPY_MAX_N = 5_000
 NUMPY_BYTES_PER_PAIR = 40  # peak of the O(N^2) step: ~5 float64 N x N arrays
 KDTREE_MAX_STEP_S = 20.0
 KERNEL_FIRST_AGENT_STEPS = 1_000_000  # size of the kernel's first calibration run
-# From this N on, a measurement is only a few kernel steps, so the kernel's
-# once-per-call cost (allocation, the first sort by cell) shows; below, it is
-# lost in thousands of steps and the "steady" estimate would be noise.
-STEADY_MIN_N = 50_000
+# From this N on, 'uniform' windows are shorter (WINDOW_AGENT_STEPS / N steps)
+# and one initial state is enough.
+LARGE_N = 50_000
 WINDOW = 200  # steps from the uniform start in the 'uniform' column
-WINDOW_AGENT_STEPS = 20_000_000  # window length for N >= STEADY_MIN_N: this / N steps
+WINDOW_AGENT_STEPS = 20_000_000  # window length for N >= LARGE_N: this / N steps
 
 TARGET_RATE = 7.0  # M agent-steps/s per core, every N >= 201
 TARGET_SCALING = 2.0  # per-agent-step cost at 1e6 within 2x of 5,000
@@ -105,7 +104,6 @@ class Timing:
     steps: int = 0
     seconds: float = 0.0
     note: str = ""
-    steady: float | None = None  # M agent-steps/s without the once-per-call cost
 
 
 # --------------------------------------------------------------------------- set-up
@@ -317,15 +315,12 @@ def measure(
     target_s: float,
     repeats: int,
     first_steps: int = 1,
-    steady: bool = False,
 ) -> Timing:
     """Calibrate the step count to take ~``target_s``, then the best of ``repeats``.
 
     The calibration runs (doubling the steps until one takes half the
     target) are also the warm-up. When one step alone is longer than the
     target it is measured once more at most (the calibration run counts).
-    With ``steady``, ``2 * steps`` are timed as well, and the difference gives
-    the rate without the once-per-call cost (allocation, first sort).
     """
     steps = first_steps
     while True:
@@ -342,11 +337,7 @@ def measure(
     else:
         steps = max(1, round(steps * target_s / took))
         best = best_time(run, flock, steps, repeats)
-    rate = flock.n * steps / best / 1e6
-    if not steady:
-        return Timing(rate, steps, best)
-    extra = best_time(run, flock, 2 * steps, repeats) - best
-    return Timing(rate, steps, best, steady=flock.n * steps / extra / 1e6 if extra > 0 else None)
+    return Timing(flock.n * steps / best / 1e6, steps, best)
 
 
 def window_rate(n: int, target_s: float, repeats: int) -> Timing:
@@ -356,12 +347,12 @@ def window_rate(n: int, target_s: float, repeats: int) -> Timing:
     of a step) grows with time; a window of ``WINDOW`` steps from the
     paper's uniform start measures the step at rho = 4.102 itself. Calls are
     repeated on independent initial states (seeds 0, 1, ...) to fill
-    ``target_s``. For N >= 50,000, ``steady`` removes the once-per-call cost
-    (allocation and the first sort of drones that arrive in random order),
-    from windows of ``w`` and ``2 w`` steps.
+    ``target_s``. For N >= 50,000 the window is shorter (``WINDOW_AGENT_STEPS
+    / N`` steps) and includes the once-per-call cost (allocation and the
+    first sort of drones that arrive in random order), so it errs low.
     """
-    w = WINDOW if n < STEADY_MIN_N else max(10, WINDOW_AGENT_STEPS // n)
-    flocks = [paper_flock(n, seed) for seed in range(64 if n < STEADY_MIN_N else 1)]
+    w = WINDOW if n < LARGE_N else max(10, WINDOW_AGENT_STEPS // n)
+    flocks = [paper_flock(n, seed) for seed in range(64 if n < LARGE_N else 1)]
     t = time.perf_counter()
     kernel_run(flocks[0], w)  # warm-up and calibration
     calls = max(1, min(len(flocks), round(target_s / (time.perf_counter() - t))))
@@ -371,11 +362,7 @@ def window_rate(n: int, target_s: float, repeats: int) -> Timing:
         for f in flocks[:calls]:
             kernel_run(f, w)
         best = min(best, time.perf_counter() - t)
-    rate = n * w * calls / best / 1e6
-    if n < STEADY_MIN_N:
-        return Timing(rate, w, best)
-    extra = best_time(kernel_run, flocks[0], 2 * w, repeats) - best
-    return Timing(rate, w, best, steady=n * w / extra / 1e6 if extra > 0 else None)
+    return Timing(n * w * calls / best / 1e6, w, best)
 
 
 def pick_kdtree_method(flock: Flock) -> tuple[str, dict[str, float]]:
@@ -459,23 +446,22 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
         "",
         "Rates in million agent-steps per second, best of repeats.",
         f"uniform: flocknav over the first {WINDOW} steps of fresh uniform flocks (rho = 4.102);",
-        "  for N >= 50,000 shorter windows, and 'steady' without the once-per-call cost.",
+        "  for N >= 50,000 windows of 2e7 / N steps, once-per-call cost included.",
         "evolved: flocknav run on from one start for ~1 s (steps given): a noise-free flock",
         "  clumps, so later steps see denser neighbourhoods and cost more.",
         "numpy and cKDTree are timed like 'evolved' (from the same start).",
-        f"{'N':>10} {'L':>8} | {'uniform':>8} {'steady':>7} {'>=7?':>4} | {'evolved':>8}"
+        f"{'N':>10} {'L':>8} | {'uniform':>8} {'window':>6} {'>=7?':>4} | {'evolved':>8}"
         f" {'steps':>6} | {'numpy':>9} {'steps':>5} | {'cKDTree':>9} {'steps':>5} |"
         f" {'fn/numpy':>8} {'fn/cKDTree':>10}",
     ]
     lines.append("-" * len(lines[-1]))
     for n, box, uniform, fn, np_t, kd_t in rows:
-        judged = uniform.steady if uniform.steady is not None else uniform.rate
-        ok = "ok" if judged is not None and judged >= TARGET_RATE else "MISS"
-        steady = f"{uniform.steady:7.2f}" if uniform.steady is not None else f"{'-':>7}"
+        ok = "ok" if uniform.rate is not None and uniform.rate >= TARGET_RATE else "MISS"
         lines.append(
-            f"{n:>10,} {box:>8.3f} | {uniform.rate:8.2f} {steady} {ok:>4} | {fn.rate:8.2f}"
-            f" {fn.steps:>6} | {fmt_rate(np_t)} {np_t.steps or '-':>5} | {fmt_rate(kd_t)}"
-            f" {kd_t.steps or '-':>5} | {fmt_ratio(fn, np_t):>8} {fmt_ratio(fn, kd_t):>10}"
+            f"{n:>10,} {box:>8.3f} | {uniform.rate:8.2f} {uniform.steps:>6} {ok:>4} |"
+            f" {fn.rate:8.2f} {fn.steps:>6} | {fmt_rate(np_t)} {np_t.steps or '-':>5} |"
+            f" {fmt_rate(kd_t)} {kd_t.steps or '-':>5} |"
+            f" {fmt_ratio(fn, np_t):>8} {fmt_ratio(fn, kd_t):>10}"
         )
     lines += notes
     lines.append(f"  load average after the table: {load_average()}")
@@ -484,19 +470,17 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
     )
     lines.append(
         f"  target: flocknav >= {TARGET_RATE:g} M agent-steps/s per core for every N >= 201"
-        " (judged on 'uniform', on 'steady' where given); ratios use 'evolved'"
+        " (judged on 'uniform'); the speed ratios use 'evolved'"
     )
 
     by_n = {n: u for n, _, u, _, _, _ in rows}
     small, large = by_n.get(5_000), by_n.get(1_000_000)
     if small and large and small.rate and large.rate:
-        big = large.steady or large.rate
-        ratio = small.rate / big
+        ratio = small.rate / large.rate
         verdict = "ok" if ratio <= TARGET_SCALING else "MISS"
         lines.append(
-            f"Cost per agent-step, N = 1,000,000 (steady) vs 5,000 (uniform): {ratio:.2f}x"
-            f"  (target <= {TARGET_SCALING:g}x)  {verdict}; with the per-call cost:"
-            f" {small.rate / large.rate:.2f}x"
+            f"Cost per agent-step, N = 1,000,000 vs 5,000 ('uniform'): {ratio:.2f}x"
+            f"  (target <= {TARGET_SCALING:g}x)  {verdict}"
         )
     else:
         lines.append("Cost per agent-step, N = 1,000,000 vs 5,000: n/a (needs both sizes)")

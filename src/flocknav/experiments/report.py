@@ -65,9 +65,16 @@ def _highlights(name: str, s: Any) -> list[str]:
             "of the optimum)."
         ]
     if name == "fig6":
-        return [f"Optimum of panel {p}: {s[f'optimum_{p}']}." for p in ("a", "b")] + [
-            f"Runs capped at {s['max_steps']} steps (k_beta >> k_alpha barely converges)."
-        ]
+        lines = []
+        for p in ("a", "b"):
+            best = s[f"optimum_{p}"]
+            lines.append(
+                f"Optimum of panel {p}: n/a." if best is None else
+                f"Optimum of panel {p}: k_alpha = {best['k_alpha']:g}, k_beta = "
+                f"{best['k_beta']:g} (mean k_con {best['mean']:.2f})."
+            )  # fmt: skip
+        return [*lines, f"Runs capped at {s['max_steps']} steps (k_beta >> k_alpha barely "
+                "converges)."]  # fmt: skip
     if name == "fig8":
         return [
             f"Optimal radius r = {s['optimal_radius']} ({s['optimal_radius_rule']}; "
