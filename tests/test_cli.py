@@ -182,3 +182,9 @@ def test_flight_config_file(tmp_path):
     cfg.write_text("wall = 13\nlaps = 2\n")
     result = invoke("avoid", "--config", str(cfg))
     assert result.exit_code == 2 and "unknown key 'laps'" in result.stderr
+
+
+def test_help_shows_the_defaults():
+    result = invoke("align", "--help")
+    assert result.exit_code == 0 and "[default: 201]" in result.stdout
+    assert "[default: wvem]" in result.stdout

@@ -25,6 +25,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     help="Drone swarms with the hierarchical weighting Vicsek model (WVEM) and its baselines.",
 )
 
