@@ -188,3 +188,23 @@ def test_help_shows_the_defaults():
     result = invoke("align", "--help")
     assert result.exit_code == 0 and "[default: 201]" in result.stdout
     assert "[default: wvem]" in result.stdout
+
+
+@pytest.mark.parametrize("command", ["align", "navigate"])
+def test_unwritable_outputs_are_refused_before_any_work(tmp_path, command):
+    folder = tmp_path / "taken.csv"
+    folder.mkdir()
+    result = invoke(command, "--trials", "1", "--out", str(folder))
+    assert result.exit_code == 2 and result.stderr.startswith(f"error: out: '{folder}' is a folder")
+    result = invoke(command, "--trials", "1", "--plot", "/proc/flocknav/figure.png")
+    assert result.exit_code == 2 and "plot: cannot write" in result.stderr
+    result = invoke("reproduce", "fig7", "--out", str(tmp_path / "x.csv"), "--quick")
+    assert result.exit_code == 0  # a new folder may have any name
+    (tmp_path / "file").write_text("")
+    result = invoke("reproduce", "fig7", "--out", str(tmp_path / "file"))
+    assert result.exit_code == 2 and "is a file" in result.stderr
+
+
+def test_patience_longer_than_the_run_is_pointed_out():
+    result = invoke(*SMALL, "--patience", "500", "--max-steps", "100")
+    assert result.exit_code == 0 and "no trial can converge" in result.stdout

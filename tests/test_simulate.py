@@ -112,3 +112,13 @@ def test_a_given_state_must_match_the_informed_count():
     state = State(np.zeros((3, 2)), np.zeros(3), np.array([True, False, False]), np.zeros(3))
     with pytest.raises(ValueError, match=r"state: has 1 alpha drones, params\.informed is 0"):
         run_trial(AlignmentParams(agents=3, box=1.0, informed=0), state=state)
+
+
+def test_positions_outside_the_periodic_box_are_refused():
+    state = State(np.array([[0.0, 0.0], [14.5, 0.0]]), np.zeros(2), np.zeros(2, bool), np.zeros(2))
+    with pytest.raises(ValueError, match=r"state: positions must lie in \[0, 7\)"):
+        run_trial(AlignmentParams(agents=2, box=7.0, informed=0), state=state)
+    from flocknav.navigation import FlockingParams, Scenario, run_flight
+
+    with pytest.raises(ValueError, match="start_region: drones must start inside"):
+        run_flight(FlockingParams(boundary="periodic", box=1.0), Scenario())

@@ -62,7 +62,8 @@ def test_process_pool_dask_and_folder_give_the_same_table(tmp_path, reference):
 def test_folder_is_one_parquet_dataset_and_resumes(tmp_path, reference):
     out = tmp_path / "sweep"
     sweep(SPEC, out, workers=1)
-    assert same(pd.read_parquet(out).sort_values(["point", "trial"], ignore_index=True), reference)
+    plain = pd.read_parquet(out).sort_values(["point", "trial"], ignore_index=True)
+    pd.testing.assert_frame_equal(plain, reference, check_dtype=False)
     # Corrupt one chunk, delete another, leave a stray temporary file: only those two are redone.
     (out / "chunk-000001.parquet").write_bytes(b"PAR1 truncated")
     (out / "chunk-000004.parquet").unlink()
@@ -73,12 +74,39 @@ def test_folder_is_one_parquet_dataset_and_resumes(tmp_path, reference):
     assert same(table, reference) and seen[0] == (4, 6) and seen[-1] == (6, 6)
 
 
-def test_another_config_is_refused(tmp_path):
+def test_mixed_points_and_integer_values_still_make_one_dataset(tmp_path):
+    # Integers for real keys, and points that set different keys: one schema.
+    spec = SweepSpec(
+        "navigate",
+        grid={"k_beta": [1, 16.0]},
+        points=[{"r_align": 1.5}, {"noise": 0.2}],
+        trials=1,
+        chunk=1,
+    )
+    assert spec.grid["k_beta"] == [1.0, 16.0]
+    out = tmp_path / "mixed"
+    table = sweep(spec, out, workers=1)
+    plain = pd.read_parquet(out).sort_values(["point", "trial"], ignore_index=True)
+    assert {"r_align", "noise", "k_beta"} <= set(plain.columns) and len(plain) == 4
+    assert plain["noise"].isna().tolist() == [True, True, False, False]
+    pd.testing.assert_frame_equal(plain, table, check_dtype=False)
+    # An integer-for-float edit of the same sweep is the same sweep.
+    again = SweepSpec("navigate", grid={"k_beta": [1.0, 16]},
+                      points=[{"r_align": 1.5}, {"noise": 0.2}], trials=1, chunk=1)  # fmt: skip
+    assert sweeps.pending(again, out) == []
+
+
+def test_another_config_or_version_is_refused(tmp_path, monkeypatch):
     out = tmp_path / "sweep"
     sweep(SweepSpec("align", {"agents": 20, "box": 2.2}, trials=1), out, workers=1)
     other = SweepSpec("align", {"agents": 21, "box": 2.2}, trials=1)
     with pytest.raises(ValueError, match="holds the results of another sweep"):
         sweep(other, out, workers=1)
+    import flocknav
+
+    monkeypatch.setattr(flocknav, "__version__", "9.9.9")
+    with pytest.raises(ValueError, match=r"was written by flocknav 0\.1\.0, this is 9\.9\.9"):
+        sweep(SweepSpec("align", {"agents": 20, "box": 2.2}, trials=1), out, workers=1)
 
 
 def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(monkeypatch):
@@ -147,6 +175,8 @@ def test_a_killed_sweep_resumes_to_the_identical_table(tmp_path):
         ('kind = "align"\n[grid]\nradius = [1.0, -1.0]\n', "radius: got -1.0"),
         ('kind = "align"\ntrials = 0\n', "trials: got 0"),
         ('kind = "navigate"\n[fixed]\nwall = 3\n', "fixed: unknown key 'wall' for navigate"),
+        ('kind = "align"\npoints = 3\n', "config: points = 3, must be a list of tables"),
+        ('kind = "align"\npoints = [1]\n', "config: points = [1], must be a list of tables"),
     ],
 )
 def test_bad_sweep_configs_exit_2_and_write_nothing(tmp_path, text, message):

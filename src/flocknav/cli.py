@@ -41,11 +41,38 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(code=2)
 
 
+def check_writable(option: str, path: Path, *, folder: bool = False) -> None:
+    """Refuse, before any work, an output that could not be written at the end.
+
+    A file output must not be an existing folder (a folder output not a
+    file), and the nearest existing folder above it must take a file (probed
+    with a temporary file that is removed at once).
+    """
+    import tempfile
+
+    if path.exists() and path.is_dir() != folder:
+        kind = "a file" if folder else "a folder"
+        raise ValueError(f"{option}: {str(path)!r} is {kind}")
+    above = path if folder and path.exists() else path.parent
+    while not above.exists():
+        above = above.parent
+    try:
+        with tempfile.TemporaryFile(dir=above):
+            pass
+    except OSError as exc:
+        raise ValueError(
+            f"{option}: cannot write {str(path)!r} ({str(above)!r}: {exc.strerror or exc})"
+        ) from None
+
+
 def _check_out(out: Path | None) -> None:
-    if out is not None and out.suffix.lower() not in TABLE_SUFFIXES:
+    if out is None:
+        return
+    if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ValueError(
             f"out: got {str(out)!r}, must end in {', '.join(TABLE_SUFFIXES)} (Parquet or CSV)"
         )
+    check_writable("out", out)
 
 
 def write_table(frame: Any, out: Path) -> None:
@@ -105,10 +132,12 @@ def _check_files(out: Path | None, record: Path | None, plot: Path | None) -> No
     if record is not None:
         if record.suffix.lower() != ".nc":
             raise ValueError(f"record: got {str(record)!r}, must end in .nc (netCDF)")
+        check_writable("record", record)
         require("record", "io", "xarray", "h5netcdf", "h5py")
     if plot is not None:
         if plot.suffix.lower() not in FIGURE_SUFFIXES:
             raise ValueError(f"plot: got {str(plot)!r}, must end in {', '.join(FIGURE_SUFFIXES)}")
+        check_writable("plot", plot)
         require("plot", "plot", "matplotlib")
 
 
@@ -172,7 +201,9 @@ def _format(value: float | None, digits: int = 2) -> str:
     return "n/a" if value is None else f"{value:.{digits}f}"
 
 
-def _report(summary: dict[str, Any], params: AlignmentParams, batch: dict[str, Any]) -> str:
+def _report(
+    summary: dict[str, Any], params: AlignmentParams, run: RunParams, batch: dict[str, Any]
+) -> str:
     done = round(summary["converged_fraction"] * summary["trials"])
     reference = (
         "circular mean (self-consistency)"
@@ -198,6 +229,8 @@ def _report(summary: dict[str, Any], params: AlignmentParams, batch: dict[str, A
         f"Deg >= threshold against the reference {params.reference:.4f}",
         f"  wall time        {summary['seconds']:.2f} s",
     ]
+    if run.patience > run.max_steps + 1:
+        lines.append("  note: patience > max_steps + 1, so no trial can converge")
     if done < summary["trials"]:
         lines.append(
             "  (statistics over converged trials only; censored trials count as not converged)"
@@ -296,7 +329,7 @@ def align(
             params, replace(run, record_every=1), trials=1, seed=batch["seed"], workers=1)),
     )  # fmt: skip
     _emit(summary, result.to_frame(), out, as_json,
-          lambda: "\n".join([_report(summary, params, batch), *files]))  # fmt: skip
+          lambda: "\n".join([_report(summary, params, run, batch), *files]))  # fmt: skip
 
 
 @contextmanager
@@ -604,6 +637,7 @@ def animate(
 
     try:
         check_output(output, fps, stride)
+        check_writable("output", output)
         require("animate", "video", "matplotlib", "xarray", "h5netcdf", "imageio", "imageio_ffmpeg")
         traj = Trajectory.read(trajectory)
         frames = len(range(0, traj.frames(trial), stride))
@@ -643,8 +677,7 @@ def reproduce(
         if workers is not None:
             check_int("workers", workers, minimum=1)
         require("reproduce", "all", "matplotlib")
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"out: {str(out)!r} exists and is not a folder")
+        check_writable("out", out, folder=True)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     import matplotlib
@@ -710,6 +743,7 @@ def sweep_command(
         if workers is not None:
             check_int("workers", workers, minimum=1)
         spec = load_spec(config)
+        check_writable("out", out, folder=True)
         todo = pending(spec, out)
         if scheduler is not None:
             client = _dask_executor(scheduler, workers)

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from flocknav.params import BOUNDARIES, check_choice, check_int, check_real
+from flocknav.params import BOUNDARIES, MAX_WEIGHT, check_choice, check_int, check_real
 from flocknav.scenarios.obstacles import Disc, HalfPlane, Obstacle, Segment, encode, wall
 from flocknav.scenarios.paths import ConstantHeading, Path, Waypoints, rectangle
 from flocknav.simulate import Recording, map_trials, trial_seed
@@ -79,8 +79,10 @@ class FlockingParams:
             raise ValueError(f"informed: got {self.informed}, must be <= agents ({self.agents})")
         for name in ("speed", "noise", "c_align", "c_rep", "c_att"):
             check_real(name, getattr(self, name), ge=0.0)
-        for name in ("radius", "k_alpha", "k_beta", "k_gamma", "r_rep", "r_att", "v_max"):
+        for name in ("radius", "r_rep", "r_att", "v_max"):
             check_real(name, getattr(self, name), gt=0.0)
+        for name in ("k_alpha", "k_beta", "k_gamma"):
+            check_real(name, getattr(self, name), gt=0.0, le=MAX_WEIGHT)
         if self.r_align is not None:
             check_real("r_align", self.r_align, gt=0.0)
         if self.r_rep >= self.r_att:
@@ -313,6 +315,12 @@ def run_flight(
     check_int("record_every", record_every, minimum=0)
     rng = np.random.default_rng(trial_seed(seed, trial))
     pos, theta = initial_flock(params, scenario, rng)
+    if params.box is not None and ((pos < 0) | (pos >= params.box)).any():
+        raise ValueError(
+            f"start_region: drones must start inside the periodic box [0, {params.box:g}); "
+            f"got start_region {scenario.start_region} and informed_start "
+            f"{scenario.informed_start}"
+        )
     n = params.agents
     x = pos[:, 0].copy()
     y = pos[:, 1].copy()

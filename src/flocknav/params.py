@@ -27,6 +27,8 @@ UPDATES = ("synchronous", "sequential")
 BOUNDARIES = ("periodic", "open")
 
 PAPER_DENSITY = 4.102
+# Weights beyond this would overflow the weighted heading sums of a large flock.
+MAX_WEIGHT = 1e100
 
 
 def box_for_density(agents: int, density: float = PAPER_DENSITY) -> float:
@@ -56,6 +58,7 @@ def check_real(
     gt: float | None = None,
     ge: float | None = None,
     lt: float | None = None,
+    le: float | None = None,
 ) -> None:
     """Refuse anything but a finite real number in the given range."""
     bounds = []
@@ -65,6 +68,8 @@ def check_real(
         bounds.append(f">= {ge:g}")
     if lt is not None:
         bounds.append(f"< {lt:g}")
+    if le is not None:
+        bounds.append(f"<= {le:g}")
     allowed = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
     ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
     if ok:
@@ -74,6 +79,7 @@ def check_real(
             and (gt is None or v > gt)
             and (ge is None or v >= ge)
             and (lt is None or v < lt)
+            and (le is None or v <= le)
         )
     if not ok:
         raise ValueError(f"{name}: got {value!r}, must be {allowed}")
@@ -130,7 +136,7 @@ class AlignmentParams:
         check_real("speed", self.speed, ge=0.0)
         check_real("noise", self.noise, ge=0.0)
         for name in ("k_alpha", "k_beta", "k_gamma"):
-            check_real(name, getattr(self, name), gt=0.0)
+            check_real(name, getattr(self, name), gt=0.0, le=MAX_WEIGHT)
         check_int("informed", self.informed, minimum=0)
         if self.informed > self.agents:
             raise ValueError(f"informed: got {self.informed}, must be <= agents ({self.agents})")

@@ -187,6 +187,14 @@ def run_trial(
         state = paper_initial_state(params, rng)
     elif state.agents != params.agents:
         raise ValueError(f"state: has {state.agents} drones, params.agents is {params.agents}")
+    elif (
+        params.boundary == "periodic"
+        and ((state.positions < 0) | (state.positions >= params.box)).any()
+    ):
+        raise ValueError(
+            f"state: positions must lie in [0, {params.box:g}) in the periodic box of side "
+            f"{params.box:g}"
+        )
     elif int(state.alpha.sum()) != params.informed:
         raise ValueError(
             f"state: has {int(state.alpha.sum())} alpha drones, params.informed is "

@@ -35,7 +35,7 @@ import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -73,6 +73,20 @@ class SweepSpec:
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"kind: got {self.kind!r}, must be one of {', '.join(KINDS)}")
+        if isinstance(self.points, Mapping | str) or not isinstance(self.points, Sequence):
+            raise ValueError(f"points: got {self.points!r}, must be a list of tables")
+        for k, point in enumerate(self.points):
+            if not isinstance(point, Mapping):
+                raise ValueError(f"points[{k}]: got {point!r}, must be a table of values")
+        # Integers given for real-valued keys become floats, so that equal
+        # sweeps compare equal and every chunk file has one schema.
+        types = KEYS[self.kind]
+        object.__setattr__(self, "fixed", _floats(dict(self.fixed), types))
+        object.__setattr__(
+            self, "grid", {k: [_float(v, types.get(k)) for v in vs] if isinstance(vs, list | tuple)
+                           else vs for k, vs in dict(self.grid).items()}
+        )  # fmt: skip
+        object.__setattr__(self, "points", [_floats(dict(p), types) for p in self.points])
         check_int("trials", self.trials, minimum=1)
         check_int("seed", self.seed, minimum=0)
         check_int("chunk", self.chunk, minimum=1)
@@ -82,8 +96,6 @@ class SweepSpec:
             if isinstance(values, str) or not isinstance(values, Sequence) or len(values) == 0:
                 raise ValueError(f"grid.{key}: got {values!r}, must be a non-empty list")
         for k, point in enumerate(self.points):
-            if not isinstance(point, Mapping):
-                raise ValueError(f"points[{k}]: got {point!r}, must be a table of values")
             check_keys(self.kind, dict(point), f"points[{k}]")
         for point_values in self.values():
             build(self.kind, point_values)  # every point's parameters are valid
@@ -110,6 +122,16 @@ class SweepSpec:
     @property
     def chunks(self) -> int:
         return -(-self.jobs // self.chunk)
+
+
+def _float(value: Any, want: type | None) -> Any:
+    if want is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def _floats(values: dict[str, Any], types: Mapping[str, type]) -> dict[str, Any]:
+    return {k: _float(v, types.get(k)) for k, v in values.items()}
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -145,8 +167,11 @@ def load_spec(path: str | Path) -> SweepSpec:
             raise ValueError(f"grid.{key}: got {values!r}, must be a non-empty list")
         for v in values:
             _check_type(f"grid.{key}", v, types.get(key))
-    for k, point in enumerate(data.get("points", [])):
-        for key, value in dict(point).items():
+    points = data.get("points", [])
+    if not isinstance(points, list) or not all(isinstance(p, dict) for p in points):
+        raise ValueError(f"config: points = {points!r}, must be a list of tables ([[points]])")
+    for k, point in enumerate(points):
+        for key, value in point.items():
             _check_type(f"points[{k}].{key}", value, types.get(key))
     for key in ("trials", "seed", "chunk"):
         if key in data:
@@ -228,6 +253,47 @@ def _outcome(kind: str, params: Any, extra: Any, seed: int, trial: int) -> dict[
             "closest_approach": f.closest_approach[0] if f.dis else math.nan}  # fmt: skip
 
 
+_ARROW = {"int": "int64", "float": "float64", "float | None": "float64", "bool": "bool",
+          "str": "string", "int | None": "int64"}  # fmt: skip
+_OUTCOME_TYPES: dict[str, dict[str, str]] = {
+    "align": {"converged": "bool", "k_con": "int64", "steps": "int64", "consistency": "float64",
+              "reference_consistency": "float64"},
+    "navigate": {"steps": "int64", "followers": "int64", "min_distance": "float64",
+                 "drone_collisions": "int64", "obstacle_collisions": "int64", "dis": "float64",
+                 "closest_approach": "float64"},
+}  # fmt: skip
+_OUTCOME_TYPES["avoid"] = _OUTCOME_TYPES["navigate"]
+
+
+def schema(spec: SweepSpec) -> Any:
+    """The one Arrow schema of every chunk of ``spec`` (so the folder is one dataset)."""
+    import pyarrow as pa
+
+    from flocknav.navigation import FlockingParams
+    from flocknav.params import AlignmentParams, RunParams
+
+    names = {"int": "int", "float": "float", "str": "str", "bool": "bool"}
+    cols: list[tuple[str, str]] = [("point", "int64"), ("trial", "int64"), ("seed", "int64")]
+    used = {k for p in spec.values() for k in p}
+    cols += [(k, _ARROW[names[t.__name__]]) for k, t in KEYS[spec.kind].items() if k in used]
+    cols += list(_OUTCOME_TYPES[spec.kind].items())
+    model = AlignmentParams if spec.kind == "align" else FlockingParams
+    cols += [(f"param_{f.name}", _ARROW[str(f.type)]) for f in fields(model)]
+    if spec.kind == "align":
+        cols += [(f"run_{f.name}", _ARROW[str(f.type)]) for f in fields(RunParams)]
+    cols += [("status", "string"), ("error", "string")]
+    return pa.schema([(name, pa.type_for_alias(t)) for name, t in cols])
+
+
+def _frame(table: Any) -> pd.DataFrame:
+    """An Arrow table as pandas, integers nullable (``k_con`` is <NA> where censored)."""
+    import pandas as pd
+    import pyarrow as pa
+
+    frame: pd.DataFrame = table.to_pandas(types_mapper={pa.int64(): pd.Int64Dtype()}.get)
+    return frame
+
+
 def _chunk_path(out: Path, index: int) -> Path:
     return out / f"chunk-{index:06d}.parquet"
 
@@ -242,15 +308,13 @@ def _chunk_done(path: Path, rows: int) -> bool:
         return False
 
 
-def _write_chunk(path: Path, rows: list[dict[str, Any]]) -> None:
-    import pandas as pd
+def _write_chunk(path: Path, rows: list[dict[str, Any]], spec: SweepSpec) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
-    frame = pd.DataFrame(rows)
-    if "k_con" in frame:
-        frame["k_con"] = pd.array(frame["k_con"].tolist(), dtype="Int64")
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        frame.to_parquet(tmp, index=False)
+        pq.write_table(pa.Table.from_pylist(rows, schema=schema(spec)), tmp)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -271,6 +335,13 @@ def pending(spec: SweepSpec, out: Path) -> list[int]:
             raise ValueError(
                 f"out: {str(out)!r} holds the results of another sweep; "
                 "use a new folder (or the original config) - results are never mixed"
+            )
+        from flocknav import __version__
+
+        if found.get("flocknav_version") != __version__:
+            raise ValueError(
+                f"out: {str(out)!r} was written by flocknav {found.get('flocknav_version')}, "
+                f"this is {__version__}; use a new folder - results are never mixed"
             )
     elif out.exists() and any(out.glob("chunk-*.parquet")):
         raise ValueError(
@@ -313,7 +384,6 @@ def sweep(
     cores), or the calling thread when ``workers == 1``. ``progress(done,
     total)`` counts chunks.
     """
-    import pandas as pd
 
     folder = Path(out) if out is not None else None
     todo = list(range(spec.chunks))
@@ -327,7 +397,7 @@ def sweep(
     def keep(index: int, rows: list[dict[str, Any]]) -> None:
         nonlocal finished
         if folder:
-            _write_chunk(_chunk_path(folder, index), rows)
+            _write_chunk(_chunk_path(folder, index), rows, spec)
         else:
             done[index] = rows
         finished += 1
@@ -354,11 +424,10 @@ def sweep(
                 todo = pending(spec, folder) if folder else [i for i in todo if i not in done]
     if folder:
         return read_results(folder)
+    import pyarrow as pa
+
     rows = [row for i in sorted(done) for row in done[i]]
-    frame = pd.DataFrame(rows)
-    if "k_con" in frame:
-        frame["k_con"] = pd.array(frame["k_con"].tolist(), dtype="Int64")
-    return frame
+    return _frame(pa.Table.from_pylist(rows, schema=schema(spec)))
 
 
 def _run_on(
@@ -373,11 +442,10 @@ def _run_on(
 
 
 def read_results(out: str | Path) -> pd.DataFrame:
-    """The table of a sweep folder, in (point, trial) order."""
-    import pandas as pd
+    """The table of a sweep folder (read as one Parquet dataset), in (point, trial) order."""
+    import pyarrow.parquet as pq
 
-    files = sorted(Path(out).glob("chunk-*.parquet"))
-    if not files:
+    if not list(Path(out).glob("chunk-*.parquet")):
         raise ValueError(f"out: {str(out)!r} holds no results")
-    frame = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    frame = _frame(pq.read_table(out))
     return frame.sort_values(["point", "trial"], ignore_index=True)
