@@ -35,8 +35,11 @@ def test_align_json_has_the_documented_keys():
     assert set(summary) >= JSON_KEYS
     assert summary["model"] == "vem-alpha" and summary["agents"] == 40
     assert summary["box"] == pytest.approx(3.123)
-    if summary["converged_fraction"] == 0:
-        assert summary["mean"] is None and summary["p50"] is None
+    # No update at all: nobody converges, and the statistics are null.
+    result = invoke(*SMALL, "--json", "--max-steps", "0", "--patience", "1", "--model", "vem-alpha")
+    none = json.loads(result.stdout)
+    assert none["converged_fraction"] == 0.0
+    assert none["mean"] is None and none["p25"] is None and none["p75"] is None
 
 
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])

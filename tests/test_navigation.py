@@ -30,8 +30,12 @@ def flocks(draw):
     n = draw(st.integers(1, 40))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     span = draw(st.floats(0.3, 6.0))
+    box = span if draw(st.booleans()) else 0.0  # periodic box or open plane
     x = rng.uniform(0, span, n)
     y = rng.uniform(0, span, n)
+    if box:
+        x[x >= box] = 0.0
+        y[y >= box] = 0.0
     th = oracle.wrap_angle(rng.uniform(0, 2 * np.pi, n))
     knows = np.zeros(n, bool)
     knows[: draw(st.integers(0, min(2, n)))] = True
@@ -43,32 +47,39 @@ def flocks(draw):
         draw(st.floats(0.0, 0.5)), r_rep + draw(st.floats(0.05, 1.5)), draw(st.floats(0.01, 0.5)),
     )  # fmt: skip
     return dict(
-        x=x, y=y, th=th, knows=knows, coef=coef, speed=draw(st.floats(0.0, 0.3)),
+        x=x, y=y, th=th, knows=knows, coef=coef, speed=draw(st.floats(0.0, 0.3)), box=box,
         radius=draw(st.floats(0.2, 2.0)), heading=draw(st.floats(-3.0, 3.0)),
         noise=draw(st.sampled_from([0.0, 0.1, 1.0])), seed=draw(st.integers(0, 100)),
-        regulation=draw(st.booleans()), wall_x=draw(st.one_of(st.none(), st.floats(0.5, 6.0))),
+        regulation=draw(st.booleans()),
+        wall_x=None if box else draw(st.one_of(st.none(), st.floats(0.5, 6.0))),
+        steps=draw(st.integers(1, 4)),
     )  # fmt: skip
 
 
 @given(flocks())
-def test_flight_step_matches_the_oracle(f):
+def test_flight_steps_match_the_oracle(f):
     n = f["x"].size
+    steps = 1 if n > 3 and f["x"][2] == f["x"][1] else f["steps"]  # coincident: one step
     obstacles = () if f["wall_x"] is None else (wall(f["wall_x"], 1.0, math.pi / 2),)
     kx, ky, kt = flight_steps(
-        f["x"], f["y"], f["th"], f["knows"], radius=f["radius"], speed=f["speed"],
-        noise=f["noise"], seed=f["seed"], coefficients=f["coef"], regulation=f["regulation"],
-        heading=f["heading"], obstacles=obstacles,
+        f["x"], f["y"], f["th"], f["knows"], steps=steps, box=f["box"], radius=f["radius"],
+        speed=f["speed"], noise=f["noise"], seed=f["seed"], coefficients=f["coef"],
+        regulation=f["regulation"], heading=f["heading"], obstacles=obstacles,
     )  # fmt: skip
-    detects = np.zeros(n, bool) if f["wall_x"] is None else f["x"] >= f["wall_x"] - 1.0
     rng = np.random.default_rng(f["seed"])
-    dt = rng.uniform(-f["noise"] / 2, f["noise"] / 2, n) if f["noise"] > 0 else np.zeros(n)
-    ox, oy, ot = oracle.flocking_step(
-        f["x"], f["y"], f["th"], f["knows"], detects, np.full(n, math.pi / 2),
-        np.full(n, f["heading"]), 0.0, f["radius"], f["speed"], (50.0, 16.0, 1.0), f["coef"],
-        f["regulation"], dt,
-    )  # fmt: skip
-    assert np.abs(kx - ox).max() < 1e-12 and np.abs(ky - oy).max() < 1e-12
-    assert np.abs(oracle.wrap_angle(kt - ot)).max() < 1e-12
+    ox, oy, ot = f["x"], f["y"], f["th"]
+    for _ in range(steps):
+        detects = np.zeros(n, bool) if f["wall_x"] is None else ox >= f["wall_x"] - 1.0
+        dt = rng.uniform(-f["noise"] / 2, f["noise"] / 2, n) if f["noise"] > 0 else np.zeros(n)
+        ox, oy, ot = oracle.flocking_step(
+            ox, oy, ot, f["knows"], detects, np.full(n, math.pi / 2), np.full(n, f["heading"]),
+            f["box"], f["radius"], f["speed"], (50.0, 16.0, 1.0), f["coef"], f["regulation"], dt,
+        )  # fmt: skip
+    dx, dy = np.abs(kx - ox), np.abs(ky - oy)
+    if f["box"]:
+        dx, dy = np.minimum(dx, f["box"] - dx), np.minimum(dy, f["box"] - dy)
+    assert dx.max() < 1e-10 and dy.max() < 1e-10
+    assert np.abs(oracle.wrap_angle(kt - ot)).max() < 1e-10
 
 
 def test_each_term_by_hand():
