@@ -211,3 +211,8 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path, command):
 def test_patience_longer_than_the_run_is_pointed_out():
     result = invoke(*SMALL, "--patience", "500", "--max-steps", "100")
     assert result.exit_code == 0 and "no trial can converge" in result.stdout
+
+
+def test_version():
+    result = invoke("--version")
+    assert result.exit_code == 0 and result.stdout.strip() == "flocknav 0.1.0"

@@ -238,8 +238,20 @@ def _report(
     return "\n".join(lines)
 
 
+def _version(value: bool) -> None:
+    if value:
+        from flocknav import __version__
+
+        typer.echo(f"flocknav {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _main() -> None:
+def _main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version")
+    ] = False,
+) -> None:
     """Drone swarms with the hierarchical weighting Vicsek model (WVEM) and its baselines."""
 
 
