@@ -12,6 +12,8 @@ drone swarms with a hierarchical weighting Vicsek model" (Drones 2021, 5(3),
 Importing flocknav is cheap: the compiled kernels load on the first run.
 """
 
+from importlib import metadata as _metadata
+
 from flocknav.metrics import consistency_degree, convergence_time, layer_counts, polarisation
 from flocknav.neighbours import neighbours
 from flocknav.params import (
@@ -61,4 +63,7 @@ __all__ = [
     "wrap_angle",
 ]
 
-__version__ = "0.1.0"
+try:  # the version lives in pyproject.toml only
+    __version__ = _metadata.version("flocknav")
+except _metadata.PackageNotFoundError:  # run from a source tree that is not installed
+    __version__ = "0+unknown"
