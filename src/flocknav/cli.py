@@ -413,66 +413,78 @@ def _flight_header(command: str, params: Any, batch: dict[str, Any]) -> list[str
     ]
 
 
+# The options that navigate and avoid share, declared once.
+_F_AGENTS = Annotated[int | None, typer.Option(help="Number of drones N [default: 15]")]
+_F_SPEED = Annotated[float | None, typer.Option(help="Speed v0 [default: 0.1]")]
+_F_RADIUS = Annotated[float | None, typer.Option(help="Interaction radius r [default: 1]")]
+_F_NOISE = Annotated[float | None, typer.Option(help="Noise intensity eta [default: 0.1]")]
+_F_K_ALPHA = Annotated[float | None, typer.Option(help="Weight of alpha drones [default: 50]")]
+_F_K_BETA = Annotated[float | None, typer.Option(help="Weight of beta drones [default: 16]")]
+_F_K_GAMMA = Annotated[float | None, typer.Option(help="Weight of gamma drones [default: 1]")]
+_F_C_ALIGN = Annotated[float | None, typer.Option(help="Alignment coefficient [default: 1]")]
+_F_R_ALIGN = Annotated[float | None, typer.Option(help="Alignment radius [default: r]")]
+_F_C_REP = Annotated[float | None, typer.Option(help="Repulsion coefficient [default: 0.05]")]
+_F_R_REP = Annotated[float | None, typer.Option(help="Repulsion range [default: 0.7]")]
+_F_C_ATT = Annotated[float | None, typer.Option(help="Attraction coefficient [default: 0.001]")]
+_F_R_ATT = Annotated[float | None, typer.Option(help="Attraction range [default: 1]")]
+_F_V_MAX = Annotated[float | None, typer.Option(help="Speed cap v_max [default: 0.1]")]
+_F_INFORMED = Annotated[int | None, typer.Option(help="Drones that know the path [default: 1]")]
+_F_REGULATION = Annotated[
+    bool | None,
+    typer.Option("--regulation/--no-regulation", help="Layer regulation [default: on]"),
+]
+_F_SAFETY = Annotated[float | None, typer.Option(help="Drone collision distance [default: 0.1]")]
+_F_TRIALS = Annotated[int | None, typer.Option(help="Independent flights [default: 10]")]
+_F_SEED = Annotated[int | None, typer.Option(help="Root seed [default: 0]")]
+_F_WORKERS = Annotated[int | None, typer.Option(help="Parallel workers [default: all cores]")]
+_F_OUT = Annotated[Path | None, typer.Option(help="One row per flight (.parquet or .csv)")]
+_F_CONFIG = Annotated[Path | None, typer.Option(help="TOML file of the same options")]
+_F_AS_JSON = Annotated[bool, typer.Option("--json", help="Print the summary as JSON")]
+_F_RECORD = Annotated[
+    Path | None, typer.Option(help="Record snapshots of every trial to FILE.nc (netCDF)")
+]
+_F_RECORD_EVERY = Annotated[
+    int | None, typer.Option(help="Snapshot period in steps for --record [default: 1]")
+]
+_F_PLOT = Annotated[
+    Path | None, typer.Option(help="Draw trial 0's figure to FILE (.png, .pdf, .svg)")
+]
+_F_QUIET = Annotated[bool, typer.Option(help="No progress bar")]
+
+
 @app.command()
 def navigate(
-    agents: Annotated[int | None, typer.Option(help="Number of drones N [default: 15]")] = None,
-    speed: Annotated[float | None, typer.Option(help="Speed v0 [default: 0.1]")] = None,
-    radius: Annotated[float | None, typer.Option(help="Interaction radius r [default: 1]")] = None,
-    noise: Annotated[float | None, typer.Option(help="Noise intensity eta [default: 0.1]")] = None,
-    k_alpha: Annotated[
-        float | None, typer.Option(help="Weight of alpha drones [default: 50]")
-    ] = None,
-    k_beta: Annotated[
-        float | None, typer.Option(help="Weight of beta drones [default: 16]")
-    ] = None,
-    k_gamma: Annotated[
-        float | None, typer.Option(help="Weight of gamma drones [default: 1]")
-    ] = None,
-    c_align: Annotated[
-        float | None, typer.Option(help="Alignment coefficient [default: 1]")
-    ] = None,
-    r_align: Annotated[float | None, typer.Option(help="Alignment radius [default: r]")] = None,
-    c_rep: Annotated[
-        float | None, typer.Option(help="Repulsion coefficient [default: 0.05]")
-    ] = None,
-    r_rep: Annotated[float | None, typer.Option(help="Repulsion range [default: 0.7]")] = None,
-    c_att: Annotated[
-        float | None, typer.Option(help="Attraction coefficient [default: 0.001]")
-    ] = None,
-    r_att: Annotated[float | None, typer.Option(help="Attraction range [default: 1]")] = None,
-    v_max: Annotated[float | None, typer.Option(help="Speed cap v_max [default: 0.1]")] = None,
-    informed: Annotated[
-        int | None, typer.Option(help="Drones that know the path [default: 1]")
-    ] = None,
-    regulation: Annotated[
-        bool | None,
-        typer.Option("--regulation/--no-regulation", help="Layer regulation [default: on]"),
-    ] = None,
+    agents: _F_AGENTS = None,
+    speed: _F_SPEED = None,
+    radius: _F_RADIUS = None,
+    noise: _F_NOISE = None,
+    k_alpha: _F_K_ALPHA = None,
+    k_beta: _F_K_BETA = None,
+    k_gamma: _F_K_GAMMA = None,
+    c_align: _F_C_ALIGN = None,
+    r_align: _F_R_ALIGN = None,
+    c_rep: _F_C_REP = None,
+    r_rep: _F_R_REP = None,
+    c_att: _F_C_ATT = None,
+    r_att: _F_R_ATT = None,
+    v_max: _F_V_MAX = None,
+    informed: _F_INFORMED = None,
+    regulation: _F_REGULATION = None,
     width: Annotated[float | None, typer.Option(help="Rectangle width [default: 20]")] = None,
     height: Annotated[float | None, typer.Option(help="Rectangle height [default: 10]")] = None,
     laps: Annotated[int | None, typer.Option(help="Laps of the rectangle [default: 1]")] = None,
     max_steps: Annotated[int | None, typer.Option(help="Step limit [default: 5000]")] = None,
-    safety: Annotated[
-        float | None, typer.Option(help="Drone collision distance [default: 0.1]")
-    ] = None,
-    trials: Annotated[int | None, typer.Option(help="Independent flights [default: 10]")] = None,
-    seed: Annotated[int | None, typer.Option(help="Root seed [default: 0]")] = None,
-    workers: Annotated[
-        int | None, typer.Option(help="Parallel workers [default: all cores]")
-    ] = None,
-    out: Annotated[Path | None, typer.Option(help="One row per flight (.parquet or .csv)")] = None,
-    config: Annotated[Path | None, typer.Option(help="TOML file of the same options")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
-    record: Annotated[
-        Path | None, typer.Option(help="Record snapshots of every trial to FILE.nc (netCDF)")
-    ] = None,
-    record_every: Annotated[
-        int | None, typer.Option(help="Snapshot period in steps for --record [default: 1]")
-    ] = None,
-    plot: Annotated[
-        Path | None, typer.Option(help="Draw trial 0's figure to FILE (.png, .pdf, .svg)")
-    ] = None,
-    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+    safety: _F_SAFETY = None,
+    trials: _F_TRIALS = None,
+    seed: _F_SEED = None,
+    workers: _F_WORKERS = None,
+    out: _F_OUT = None,
+    config: _F_CONFIG = None,
+    as_json: _F_AS_JSON = False,
+    record: _F_RECORD = None,
+    record_every: _F_RECORD_EVERY = None,
+    plot: _F_PLOT = None,
+    quiet: _F_QUIET = False,
 ) -> None:
     """Flocking navigation: only drone 0 knows the rectangular path (paper 4.3.1, Figure 9)."""
     options = dict(locals())
@@ -501,39 +513,22 @@ def _navigate_report(params: Any, batch: dict[str, Any], s: dict[str, Any]) -> l
 
 @app.command()
 def avoid(
-    agents: Annotated[int | None, typer.Option(help="Number of drones N [default: 15]")] = None,
-    speed: Annotated[float | None, typer.Option(help="Speed v0 [default: 0.1]")] = None,
-    radius: Annotated[float | None, typer.Option(help="Interaction radius r [default: 1]")] = None,
-    noise: Annotated[float | None, typer.Option(help="Noise intensity eta [default: 0.1]")] = None,
-    k_alpha: Annotated[
-        float | None, typer.Option(help="Weight of alpha drones [default: 50]")
-    ] = None,
-    k_beta: Annotated[
-        float | None, typer.Option(help="Weight of beta drones [default: 16]")
-    ] = None,
-    k_gamma: Annotated[
-        float | None, typer.Option(help="Weight of gamma drones [default: 1]")
-    ] = None,
-    c_align: Annotated[
-        float | None, typer.Option(help="Alignment coefficient [default: 1]")
-    ] = None,
-    r_align: Annotated[float | None, typer.Option(help="Alignment radius [default: r]")] = None,
-    c_rep: Annotated[
-        float | None, typer.Option(help="Repulsion coefficient [default: 0.05]")
-    ] = None,
-    r_rep: Annotated[float | None, typer.Option(help="Repulsion range [default: 0.7]")] = None,
-    c_att: Annotated[
-        float | None, typer.Option(help="Attraction coefficient [default: 0.001]")
-    ] = None,
-    r_att: Annotated[float | None, typer.Option(help="Attraction range [default: 1]")] = None,
-    v_max: Annotated[float | None, typer.Option(help="Speed cap v_max [default: 0.1]")] = None,
-    informed: Annotated[
-        int | None, typer.Option(help="Drones that know the path [default: 1]")
-    ] = None,
-    regulation: Annotated[
-        bool | None,
-        typer.Option("--regulation/--no-regulation", help="Layer regulation [default: on]"),
-    ] = None,
+    agents: _F_AGENTS = None,
+    speed: _F_SPEED = None,
+    radius: _F_RADIUS = None,
+    noise: _F_NOISE = None,
+    k_alpha: _F_K_ALPHA = None,
+    k_beta: _F_K_BETA = None,
+    k_gamma: _F_K_GAMMA = None,
+    c_align: _F_C_ALIGN = None,
+    r_align: _F_R_ALIGN = None,
+    c_rep: _F_C_REP = None,
+    r_rep: _F_R_REP = None,
+    c_att: _F_C_ATT = None,
+    r_att: _F_R_ATT = None,
+    v_max: _F_V_MAX = None,
+    informed: _F_INFORMED = None,
+    regulation: _F_REGULATION = None,
     wall: Annotated[float | None, typer.Option(help="Wall position x_obs [default: 13]")] = None,
     detection: Annotated[float | None, typer.Option(help="Detection radius [default: 1]")] = None,
     avoid_heading: Annotated[
@@ -541,27 +536,17 @@ def avoid(
     ] = None,
     t_dis: Annotated[int | None, typer.Option(help="Steps averaged in Dis [default: 20]")] = None,
     max_steps: Annotated[int | None, typer.Option(help="Steps to fly [default: 300]")] = None,
-    safety: Annotated[
-        float | None, typer.Option(help="Drone collision distance [default: 0.1]")
-    ] = None,
-    trials: Annotated[int | None, typer.Option(help="Independent flights [default: 10]")] = None,
-    seed: Annotated[int | None, typer.Option(help="Root seed [default: 0]")] = None,
-    workers: Annotated[
-        int | None, typer.Option(help="Parallel workers [default: all cores]")
-    ] = None,
-    out: Annotated[Path | None, typer.Option(help="One row per flight (.parquet or .csv)")] = None,
-    config: Annotated[Path | None, typer.Option(help="TOML file of the same options")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
-    record: Annotated[
-        Path | None, typer.Option(help="Record snapshots of every trial to FILE.nc (netCDF)")
-    ] = None,
-    record_every: Annotated[
-        int | None, typer.Option(help="Snapshot period in steps for --record [default: 1]")
-    ] = None,
-    plot: Annotated[
-        Path | None, typer.Option(help="Draw trial 0's figure to FILE (.png, .pdf, .svg)")
-    ] = None,
-    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+    safety: _F_SAFETY = None,
+    trials: _F_TRIALS = None,
+    seed: _F_SEED = None,
+    workers: _F_WORKERS = None,
+    out: _F_OUT = None,
+    config: _F_CONFIG = None,
+    as_json: _F_AS_JSON = False,
+    record: _F_RECORD = None,
+    record_every: _F_RECORD_EVERY = None,
+    plot: _F_PLOT = None,
+    quiet: _F_QUIET = False,
 ) -> None:
     """Obstacle avoidance at the wall x = 13, with or without layer regulation (paper 4.3.2)."""
     options = dict(locals())
