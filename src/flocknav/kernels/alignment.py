@@ -9,9 +9,9 @@ How it is fast and still exact float64:
 
 * Drones are kept sorted by cell (a stable counting sort each step, cheap as
   drones barely move), so each neighbour block is a few contiguous runs; the
-  heading update copies the three columns around each column of cells into
-  one strip ordered by row (one run of drones a row), where every block is
-  one contiguous range and the inner loop vectorises. ``ids`` maps the internal order to drone
+  heading update copies the three rows around each row of cells into one
+  band ordered by column, where every block is one contiguous range and the
+  inner loop vectorises. ``ids`` maps the internal order to drone
   labels; everything labelled by drone (noise draws, recordings, the returned
   state) uses the labels.
 * A heading is carried as its unit vector ``(cos, sin)``. Eq. 11 then needs
@@ -200,7 +200,7 @@ def _consistency(s, alpha, n_alpha, ref_u, ref_v, threshold, exact):
     return (math.pi - dev / n_free) / math.pi, phi
 
 
-_PAD = 8  # far-away weightless entries after a strip: the sums may read up to 7 past a block
+_PAD = 8  # far-away weightless entries after a band: the sums may read up to 7 past a block
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"})
@@ -269,94 +269,55 @@ def _brute_sums(x, y, wu, wv, p, box, r2, nu, nv):
 
 
 @njit(cache=True, nogil=True)
-def _copy_run(x, y, wu, wv, lo, hi, ox, oy, nb, bx, by, bu, bv):
-    """Copy drones ``lo:hi``, shifted by ``(ox, oy)``, to ``b*[nb:]``; returns the new end."""
-    k = hi - lo
-    for t in range(k):
-        bx[nb + t] = x[lo + t] + ox
-        by[nb + t] = y[lo + t] + oy
-        bu[nb + t] = wu[lo + t]
-        bv[nb + t] = wv[lo + t]
-    return nb + k
+def _fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv):
+    """Copy the drones of rows cy - 1, cy, cy + 1, shifted next to row cy, into ``b*``.
 
-
-@njit(cache=True, nogil=True)
-def _fill_strip(x, y, wu, wv, cx, mx, my, box, start, row_at, bx, by, bu, bv):
-    """Copy the drones of columns cx - 1, cx, cx + 1, shifted next to column cx, into ``b*``.
-
-    The strip is ordered by row (and by column within a row), with the
-    periodic images of the last and first rows added before and after, so
+    The band is ordered by column (and by row within a column), with the
+    periodic images of the last and first columns added before and after, so
     that the 3 x 3 block of cell ``(cx, cy)`` is the one contiguous range
-    ``row_at[cy]:row_at[cy + 3]``. As cells are numbered row by row, the
-    strip's cells of one row are one run of sorted drones (two at the
-    periodic x edges). Each drone is copied into 3 strips, instead of into
-    the 9 blocks around it. ``_PAD`` far-away weightless entries follow the
-    strip.
+    ``col[cx]:col[cx + 3]``. Each drone is copied into 3 bands, instead of
+    into the 9 blocks around it. ``_PAD`` far-away weightless entries follow
+    the band.
     """
     periodic = box > 0.0
-    # The strip's runs in a row: cells row + a0 .. row + b0 shifted by ox0,
-    # and, at a periodic x edge, cells row + a1 .. row + b1 shifted by ox1.
-    a1 = 0
-    b1 = -1
-    ox1 = 0.0
-    if not periodic or 1 <= cx <= mx - 2:
-        a0 = max(cx - 1, 0)
-        b0 = min(cx + 1, mx - 1)
-    elif cx == 0:
-        a0 = 0
-        b0 = 1
-        a1 = mx - 1
-        b1 = mx - 1
-        ox1 = -box
-    else:
-        a0 = mx - 2
-        b0 = mx - 1
-        a1 = 0
-        b1 = 0
-        ox1 = box
-    nb = 0
-    for e in range(my + 2):  # e - 1 is the row; e = 0 and my + 1 are the images
-        row_at[e] = nb
-        ry = e - 1
+    rows = np.empty(3, np.int64)
+    shift = np.empty(3)
+    nrow = 0
+    for dcy in range(-1, 2):
+        ry = cy + dcy
         oy = 0.0
-        if ry < 0 or ry >= my:
+        if periodic:
+            if ry < 0:
+                ry += my
+                oy = -box
+            elif ry >= my:
+                ry -= my
+                oy = box
+        elif ry < 0 or ry >= my:
+            continue
+        rows[nrow] = ry * mx
+        shift[nrow] = oy
+        nrow += 1
+    nb = 0
+    for e in range(mx + 2):  # e - 1 is the column; e = 0 and mx + 1 are the images
+        col[e] = nb
+        cx = e - 1
+        ox = 0.0
+        if cx < 0 or cx >= mx:
             if not periodic:
                 continue
-            ry = my - 1 if ry < 0 else 0
-            oy = -box if e == 0 else box
-        row = ry * mx
-        nb = _copy_run(
-            x,
-            y,
-            wu,
-            wv,
-            start[row + a0],
-            start[row + b0 + 1],
-            0.0,
-            oy,
-            nb,
-            bx,
-            by,
-            bu,
-            bv,
-        )
-        if b1 >= a1:
-            nb = _copy_run(
-                x,
-                y,
-                wu,
-                wv,
-                start[row + a1],
-                start[row + b1 + 1],
-                ox1,
-                oy,
-                nb,
-                bx,
-                by,
-                bu,
-                bv,
-            )
-    row_at[my + 2] = nb
+            cx = mx - 1 if cx < 0 else 0
+            ox = -box if e == 0 else box
+        for k in range(nrow):
+            c = rows[k] + cx
+            oy = shift[k]
+            for q in range(start[c], start[c + 1]):
+                bx[nb] = x[q] + ox
+                by[nb] = y[q] + oy
+                bu[nb] = wu[q]
+                bv[nb] = wv[q]
+                nb += 1
+    col[mx + 2] = nb
     for t in range(nb, nb + _PAD):
         bx[t] = np.inf
         by[t] = np.inf
@@ -386,13 +347,12 @@ def _synchronous_headings(
 ):
     """Every new unit heading from the state at step k (eq. 11 as written), before noise.
 
-    Column by column of cells, the strip of the three columns around it is
-    copied into one buffer (:func:`_fill_strip`); the drones of a cell are
-    then summed in pairs over their block, a contiguous range of the strip.
-    The range is rounded up to the step of the vector loop (4 for a pair, 8
-    for a single drone) so that no scalar tail runs: the extra entries are
-    from rows at least two cells away (never neighbours) or the far-away
-    padding. The sums
+    Row by row of cells, the band of the three rows around it is copied into
+    one buffer (:func:`_fill_band`); the drones of a cell are then summed in
+    pairs over their block, a contiguous range of the band. The range is
+    rounded up to the step of the vector loop (4 for a pair, 8 for a single
+    drone) so that no scalar tail runs: the extra entries are from columns at
+    least two cells away (never neighbours) or the far-away padding. The sums
     are normalised in a last pass that vectorises. (The buffers are allocated
     here: LLVM then knows they alias nothing.)
     """
@@ -407,24 +367,25 @@ def _synchronous_headings(
         for p in range(n):
             _brute_sums(x, y, wu, wv, p, box, r2, nu, nv)
     else:
-        # A strip holds each of its (distinct) columns once, and its two image
-        # rows at most once more.
+        # A band holds each of its (distinct) rows once, and its two image
+        # columns at most once more.
         size = 2 * n + 2 * _PAD
         bx = np.empty(size)
         by = np.empty(size)
         bu = np.empty(size)
         bv = np.empty(size)
-        row_at = np.empty(my + 3, np.int64)
-        for cx in range(mx):
-            _fill_strip(x, y, wu, wv, cx, mx, my, box, start, row_at, bx, by, bu, bv)
-            for cy in range(my):
-                c = cy * mx + cx
-                p = start[c]
-                p1 = start[c + 1]
+        col = np.empty(mx + 3, np.int64)
+        for cy in range(my):
+            if start[cy * mx] == start[(cy + 1) * mx]:
+                continue
+            _fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv)
+            for cx in range(mx):
+                p = start[cy * mx + cx]
+                p1 = start[cy * mx + cx + 1]
                 if p == p1:
                     continue
-                t0 = row_at[cy]
-                nb = row_at[cy + 3] - t0
+                t0 = col[cx]
+                nb = col[cx + 3] - t0
                 t4 = t0 + (nb + 3) // 4 * 4
                 t8 = t0 + (nb + 7) // 8 * 8
                 while p + 1 < p1:
