@@ -50,7 +50,7 @@ def test_align_writes_one_row_per_trial(tmp_path, suffix):
     df = pd.read_parquet(out) if suffix == ".parquet" else pd.read_csv(out)
     assert len(df) == 3 and set(df["seed"]) == {4} and df["trial"].tolist() == [0, 1, 2]
     assert {"k_con", "converged", "k_alpha", "agents", "threshold"} <= set(df.columns)
-    assert not list(tmp_path.glob(".*tmp"))
+    assert not list(tmp_path.glob(".*"))
 
 
 BAD = [

@@ -7,13 +7,13 @@ renamed when complete, so a failed or interrupted render leaves nothing.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from flocknav.files import atomic
 from flocknav.params import check_int, check_real
 from flocknav.trajectory import Trajectory
 
@@ -67,9 +67,8 @@ def animate(
     box = traj.box
     x, y = traj.x[i], traj.y[i]
     fig, ax = plt.subplots(figsize=(6, 6), dpi=80)
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
     try:
-        with _Writer(tmp, fps) as write:
+        with atomic(out) as tmp, _Writer(tmp, fps) as write:
             for n, s in enumerate(picks):
                 ax.clear()
                 pos = np.column_stack([x[s], y[s]])
@@ -90,10 +89,8 @@ def animate(
                 write(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())  # type: ignore[attr-defined]
                 if progress:
                     progress(n + 1)
-        os.replace(tmp, out)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
     return len(picks)
 
 

@@ -18,6 +18,7 @@ from typing import Annotated, Any
 
 import typer
 
+from flocknav.files import atomic
 from flocknav.params import PAPER_DENSITY, AlignmentParams, RunParams, check_int
 from flocknav.setups import BATCH_KEYS, KEYS, build
 
@@ -77,16 +78,11 @@ def _check_out(out: Path | None) -> None:
 
 def write_table(frame: Any, out: Path) -> None:
     """Write a DataFrame as Parquet or CSV (by extension), atomically."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:
+    with atomic(out) as tmp:
         if out.suffix.lower() == ".csv":
             frame.to_csv(tmp, index=False)
         else:
             frame.to_parquet(tmp, index=False)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _merge(options: dict[str, Any], config: Path | None, keys: dict[str, type]) -> dict[str, Any]:
@@ -145,14 +141,11 @@ def save_figure(fig: Any, path: Path) -> None:
     """Save a matplotlib figure atomically."""
     import matplotlib.pyplot as plt
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
-        fig.savefig(tmp, dpi=100, bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic(path) as tmp:
+            fig.savefig(tmp, dpi=100, bbox_inches="tight")
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
 
 
 def _write_files(

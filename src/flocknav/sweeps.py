@@ -30,7 +30,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
@@ -39,6 +38,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from flocknav.files import atomic
 from flocknav.params import check_int
 from flocknav.setups import KEYS, KINDS, build, check_keys
 
@@ -312,12 +312,8 @@ def _write_chunk(path: Path, rows: list[dict[str, Any]], spec: SweepSpec) -> Non
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic(path) as tmp:
         pq.write_table(pa.Table.from_pylist(rows, schema=schema(spec)), tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def pending(spec: SweepSpec, out: Path) -> list[int]:
@@ -362,10 +358,10 @@ def _claim(spec: SweepSpec, out: Path) -> None:
     marker = out / SPEC_FILE
     if marker.exists():
         return
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / f".{SPEC_FILE}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps({"spec": spec.to_dict(), "flocknav_version": __version__}, indent=2))
-    os.replace(tmp, marker)
+    with atomic(marker) as tmp:
+        tmp.write_text(
+            json.dumps({"spec": spec.to_dict(), "flocknav_version": __version__}, indent=2)
+        )
 
 
 def sweep(

@@ -16,12 +16,13 @@ stopped early are padded with NaN positions and headings and layer 0.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from flocknav.files import atomic
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -173,13 +174,8 @@ class Trajectory:
         path = Path(path)
         if path.suffix.lower() != ".nc":
             raise ValueError(f"record: got {str(path)!r}, must end in .nc (netCDF)")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        try:
+        with atomic(path) as tmp:
             self.to_xarray().to_netcdf(tmp, engine="h5netcdf")
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
         return path
 
     @classmethod

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from flocknav.files import atomic
 from flocknav.params import AlignmentParams, RunParams
 from flocknav.simulate import map_trials, run_trial, summarise
 
@@ -153,12 +153,8 @@ def write_outcome(outcome: Outcome, out: Path) -> list[Path]:
         (".png", lambda p: outcome.figure.savefig(p, dpi=110, bbox_inches="tight")),
     ):
         path = out / f"{outcome.name}{suffix}"
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{suffix}")
-        try:
+        with atomic(path) as tmp:
             write(tmp)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
         paths.append(path)
     plt.close(outcome.figure)
     return paths

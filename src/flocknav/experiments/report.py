@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 from flocknav.experiments import table1
+from flocknav.files import atomic
 
 TITLES = {
     "table1": "Table 1 - model comparison (section 4.1)",
@@ -125,7 +125,6 @@ def write_report(out: Path, names: list[str], quick: bool) -> Path:
             lines += [f"* {h}" for h in _highlights(name, summary)]
         lines.append("")
     report = out / "report.md"
-    tmp = out / f".report.{os.getpid()}.tmp"
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, report)
+    with atomic(report) as tmp:
+        tmp.write_text("\n".join(lines))
     return report
