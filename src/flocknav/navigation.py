@@ -264,6 +264,16 @@ class FlightResult:
     series: FlightSeries
     recording: Recording | None = None
 
+    def outcome(self) -> dict[str, Any]:
+        """The flight's scalar results as one table row (per-obstacle ones aside)."""
+        return {
+            "steps": self.steps,
+            "followers": self.followers,
+            "min_distance": self.min_distance,
+            "drone_collisions": self.drone_collisions,
+            "obstacle_collisions": self.obstacle_collisions,
+        }
+
     @property
     def crossed(self) -> bool:
         """Whether any drone ever reached or crossed an obstacle."""
@@ -423,15 +433,7 @@ class Flights:
         import pandas as pd
 
         rows = pd.DataFrame(
-            {
-                "trial": [r.trial for r in self.results],
-                "seed": self.seed,
-                "steps": [r.steps for r in self.results],
-                "followers": [r.followers for r in self.results],
-                "min_distance": [r.min_distance for r in self.results],
-                "drone_collisions": [r.drone_collisions for r in self.results],
-                "obstacle_collisions": [r.obstacle_collisions for r in self.results],
-            }
+            [{"trial": r.trial, "seed": self.seed, **r.outcome()} for r in self.results]
         )
         for k in range(len(self.scenario.obstacles)):
             rows[f"dis_{k}"] = [r.dis[k] for r in self.results]

@@ -160,6 +160,16 @@ class TrialResult:
     series: Series | None = None
     recording: Recording | None = None
 
+    def outcome(self) -> dict[str, Any]:
+        """The trial's results as one table row (``k_con`` None where censored)."""
+        return {
+            "converged": self.converged,
+            "k_con": self.k_con,
+            "steps": self.steps,
+            "consistency": self.consistency,
+            "reference_consistency": self.reference_consistency,
+        }
+
 
 def run_trial(
     params: AlignmentParams,
@@ -326,18 +336,13 @@ class Trials:
         import pandas as pd
 
         rows = pd.DataFrame(
-            {
-                "trial": [r.trial for r in self.results],
-                "seed": self.seed,
-                "converged": self.converged,
-                "k_con": pd.array([r.k_con for r in self.results], dtype="Int64"),
-                "steps": [r.steps for r in self.results],
-                "consistency": [r.consistency for r in self.results],
-                "reference_consistency": [r.reference_consistency for r in self.results],
-                "polarisation": [r.polarisation for r in self.results],
-            }
-        )
-        rows.insert(2, "model", self.params.model)
+            [
+                {"trial": r.trial, "seed": self.seed, "model": self.params.model,
+                 **r.outcome(), "polarisation": r.polarisation}
+                for r in self.results
+            ]
+        )  # fmt: skip
+        rows["k_con"] = pd.array(rows["k_con"].tolist(), dtype="Int64")
         for name, value in {**asdict(self.params), **asdict(self.run)}.items():
             rows[name] = value
         return rows

@@ -238,19 +238,13 @@ def _outcome(kind: str, params: Any, extra: Any, seed: int, trial: int) -> dict[
     from flocknav.simulate import run_trial
 
     if kind == "align":
-        r = run_trial(params, extra, seed=seed, trial=trial)
-        return {
-            "converged": r.converged,
-            "k_con": r.k_con,
-            "steps": r.steps,
-            "consistency": r.consistency,
-            "reference_consistency": r.reference_consistency,
-        }
+        return run_trial(params, extra, seed=seed, trial=trial).outcome()
     f = run_flight(params, extra, seed=seed, trial=trial)
-    return {"steps": f.steps, "followers": f.followers, "min_distance": f.min_distance,
-            "drone_collisions": f.drone_collisions, "obstacle_collisions": f.obstacle_collisions,
-            "dis": f.dis[0] if f.dis else math.nan,
-            "closest_approach": f.closest_approach[0] if f.dis else math.nan}  # fmt: skip
+    return {
+        **f.outcome(),
+        "dis": f.dis[0] if f.dis else math.nan,
+        "closest_approach": f.closest_approach[0] if f.dis else math.nan,
+    }
 
 
 _ARROW = {"int": "int64", "float": "float64", "float | None": "float64", "bool": "bool",

@@ -92,11 +92,7 @@ def run_points(
             "trial": i,
             "seed": settings.seed,
             "model": points[j].model,
-            "converged": r.converged,
-            "k_con": r.k_con,
-            "steps": r.steps,
-            "consistency": r.consistency,
-            "reference_consistency": r.reference_consistency,
+            **r.outcome(),
             **asdict(points[j]),
             **asdict(run),
         }
