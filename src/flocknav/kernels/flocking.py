@@ -58,18 +58,17 @@ def cross_track(px, py, wp, closed, heading, x0, y0):
 
 
 @njit(cache=True, nogil=True)
-def _candidates(i, x, y, box, grid, start, order, brute, lo, hi, sx, sy):
-    """Runs of drones (indices into ``order``) near drone i, with their shifts."""
+def _candidates(i, cell, box, grid, start, brute, lo, hi, sx, sy):
+    """Runs of drones (indices into the cell order) near drone i, in its cell's block.
+
+    ``cell`` holds each drone's cell from the step's binning; with ``brute``
+    (a box too small for cells) the one run is every drone.
+    """
     if brute:
         lo[0] = 0
-        hi[0] = x.shape[0]
-        sx[0] = 0.0
-        sy[0] = 0.0
+        hi[0] = cell.shape[0]
         return 1
-    mx, my, h, x0, y0 = grid
-    cx = min(max(int((x[i] - x0) / h), 0), mx - 1)
-    cy = min(max(int((y[i] - y0) / h), 0), my - 1)
-    return block_runs(cy * mx + cx, mx, my, box, start, lo, hi, sx, sy)
+    return block_runs(cell[i], grid[0], grid[1], box, start, lo, hi, sx, sy)
 
 
 @njit(cache=True, nogil=True)
@@ -170,6 +169,7 @@ def run_flocking(
     sx = np.empty(9)
     sy = np.empty(9)
     draws = np.zeros(n)
+    distance_sum = np.zeros(m_obs)
     start = np.empty(2, np.int64)
     p_count = wp.shape[0]
     polyline = math.isnan(path_heading)
@@ -188,12 +188,14 @@ def run_flocking(
     k = 0
     while True:
         # Scenario flags (eq. 13) and regulation (eq. 14-15).
+        distance_sum[:] = 0.0
         for i in range(n):
             best = math.inf
             detects[i] = False
             for mo in range(m_obs):
                 d = signed_distance(ob_kind[mo], ob_geom[mo], x[i], y[i])
                 closest[mo] = min(closest[mo], d)
+                distance_sum[mo] += d
                 if d <= ob_detect[mo] and d < best:
                     best = d
                     detects[i] = True
@@ -242,7 +244,7 @@ def run_flocking(
         for a in range(n):
             if not alpha[a]:
                 continue
-            nr = _candidates(a, x, y, box, grid, start, order, brute, lo, hi, sx, sy)
+            nr = _candidates(a, cell, box, grid, start, brute, lo, hi, sx, sy)
             for r in range(nr):
                 for t in range(lo[r], hi[r]):
                     j = order[t]
@@ -267,10 +269,7 @@ def run_flocking(
             else math.nan
         )
         for mo in range(m_obs):
-            total = 0.0
-            for i in range(n):
-                total += signed_distance(ob_kind[mo], ob_geom[mo], x[i], y[i])
-            mean_distance[k, mo] = total / n
+            mean_distance[k, mo] = distance_sum[mo] / n
         if every > 0 and k % every == 0:
             row = k // every
             for i in range(n):
@@ -282,7 +281,7 @@ def run_flocking(
         # Pairs: closest distance and collisions, each unordered pair once.
         s2 = safety * safety
         for i in range(n):
-            nr = _candidates(i, x, y, box, grid, start, order, brute, lo, hi, sx, sy)
+            nr = _candidates(i, cell, box, grid, start, brute, lo, hi, sx, sy)
             for r in range(nr):
                 for t in range(lo[r], hi[r]):
                     j = order[t]
@@ -320,7 +319,7 @@ def run_flocking(
             rep_y = 0.0
             att_x = 0.0
             att_y = 0.0
-            nr = _candidates(i, x, y, box, grid, start, order, brute, lo, hi, sx, sy)
+            nr = _candidates(i, cell, box, grid, start, brute, lo, hi, sx, sy)
             for r in range(nr):
                 for t in range(lo[r], hi[r]):
                     j = order[t]
