@@ -40,6 +40,7 @@ from flocknav.kernels.grid import (
     grid_shape,
     is_small_box,
     minimum_image,
+    wrap_cell,
     wrap_coordinate,
 )
 
@@ -279,21 +280,12 @@ def _fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv):
     into the 9 blocks around it. ``_PAD`` far-away weightless entries follow
     the band.
     """
-    periodic = box > 0.0
     rows = np.empty(3, np.int64)
     shift = np.empty(3)
     nrow = 0
     for dcy in range(-1, 2):
-        ry = cy + dcy
-        oy = 0.0
-        if periodic:
-            if ry < 0:
-                ry += my
-                oy = -box
-            elif ry >= my:
-                ry -= my
-                oy = box
-        elif ry < 0 or ry >= my:
+        ry, oy = wrap_cell(cy + dcy, my, box)
+        if ry < 0:
             continue
         rows[nrow] = ry * mx
         shift[nrow] = oy
@@ -301,13 +293,9 @@ def _fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv):
     nb = 0
     for e in range(mx + 2):  # e - 1 is the column; e = 0 and mx + 1 are the images
         col[e] = nb
-        cx = e - 1
-        ox = 0.0
-        if cx < 0 or cx >= mx:
-            if not periodic:
-                continue
-            cx = mx - 1 if cx < 0 else 0
-            ox = -box if e == 0 else box
+        cx, ox = wrap_cell(e - 1, mx, box)
+        if cx < 0:
+            continue
         for k in range(nrow):
             c = rows[k] + cx
             oy = shift[k]

@@ -118,6 +118,24 @@ def bin_points(x, y, mx, my, h, x0, y0, cell, start, order):
 
 
 @njit(cache=True, nogil=True)
+def wrap_cell(c, m, box):
+    """Row or column ``c`` of a grid ``m`` cells wide, as ``(index, shift)``.
+
+    In the periodic box an index one past either edge wraps round, and the
+    shift brings that cell's drones next to the original one; in the open
+    plane (``box = 0``) such an index is ``-1``: no cell.
+    """
+    if box > 0.0:
+        if c < 0:
+            return c + m, -box
+        if c >= m:
+            return c - m, box
+    elif c < 0 or c >= m:
+        return -1, 0.0
+    return c, 0.0
+
+
+@njit(cache=True, nogil=True)
 def block_runs(c, mx, my, box, start, lo, hi, sx, sy):
     """The runs of sorted drones that make up the 3 x 3 block around cell ``c``.
 
@@ -130,16 +148,8 @@ def block_runs(c, mx, my, box, start, lo, hi, sx, sy):
     periodic = box > 0.0
     nr = 0
     for dcy in range(-1, 2):
-        ry = cy + dcy
-        shift_y = 0.0
-        if periodic:
-            if ry < 0:
-                ry += my
-                shift_y = -box
-            elif ry >= my:
-                ry -= my
-                shift_y = box
-        elif ry < 0 or ry >= my:
+        ry, shift_y = wrap_cell(cy + dcy, my, box)
+        if ry < 0:
             continue
         row = ry * mx
         if not periodic or 1 <= cx <= mx - 2:
@@ -152,14 +162,7 @@ def block_runs(c, mx, my, box, start, lo, hi, sx, sy):
             nr += 1
             continue
         for dcx in range(-1, 2):
-            rx = cx + dcx
-            shift_x = 0.0
-            if rx < 0:
-                rx += mx
-                shift_x = -box
-            elif rx >= mx:
-                rx -= mx
-                shift_x = box
+            rx, shift_x = wrap_cell(cx + dcx, mx, box)
             lo[nr] = start[row + rx]
             hi[nr] = start[row + rx + 1]
             sx[nr] = shift_x
