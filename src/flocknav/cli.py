@@ -166,11 +166,7 @@ def _write_files(
         matplotlib.use("Agg")
         from flocknav.plots import figure
 
-        every_step = (
-            recorded is not None and int(recorded.steps[1] - recorded.steps[0]) == 1
-            if recorded is not None and recorded.steps.size > 1
-            else False
-        )
+        every_step = recorded is not None and recorded.steps[1:2].tolist() == [1]
         traj = recorded if every_step else plot_run()
         save_figure(figure(traj, int(traj.trials[0])), plot)
         lines.append(f"  figure           {plot}")

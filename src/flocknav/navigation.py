@@ -335,7 +335,7 @@ def run_flight(
     x = pos[:, 0].copy()
     y = pos[:, 1].copy()
     knows = np.arange(n) < params.informed
-    box = params.box if params.boundary == "periodic" and params.box else 0.0
+    box = params.box or 0.0  # set exactly when the boundary is periodic
     path = scenario.path
     if isinstance(path, Waypoints):
         wp, closed, heading = path.array, path.closed, math.nan
@@ -350,10 +350,7 @@ def run_flight(
     mean_distance = np.zeros((k_cap, m))
     closest = np.zeros(m)
     totals = np.zeros(3)
-    snaps = scenario.max_steps // record_every + 1 if record_every else 0
-    snap = [np.zeros((snaps, n)) for _ in range(3)]
-    snap_layer = np.zeros((snaps, n), np.int8)
-    snap_flag = np.zeros((snaps, n), np.int8)
+    snaps = Recording.buffers(scenario.max_steps, record_every, n)
     coefficients = np.array(
         [params.c_align, params.alignment_radius, params.c_rep, params.r_rep, params.c_att,
          params.r_att, params.v_max]
@@ -363,22 +360,13 @@ def run_flight(
         np.array([0.0, params.k_alpha, params.k_beta, params.k_gamma]), coefficients,
         params.regulation, wp, closed, heading, scenario.laps, kinds, geom, detect, fixed,
         scenario.safety, scenario.max_steps, rng, counts, waypoint, track, mean_distance,
-        closest, totals, record_every, snap[0], snap[1], snap[2], snap_layer, snap_flag,
+        closest, totals, record_every, *snaps,
     )  # fmt: skip
     end = last + 1
     final = np.column_stack([x, y])
     following = _component(final, params.radius, box or None, knows)
     dis = tuple(float(v) for v in mean_distance[max(0, end - scenario.t_dis) : end].mean(axis=0))
-    recording = None
-    if record_every:
-        taken = last // record_every + 1
-        recording = Recording(
-            np.arange(taken) * record_every,
-            np.stack([snap[0][:taken], snap[1][:taken]], axis=-1),
-            snap[2][:taken],
-            snap_layer[:taken],
-            snap_flag[:taken],
-        )
+    recording = Recording.from_buffers(snaps, record_every, last, flags=True)
     return FlightResult(
         trial=trial,
         seed=seed,

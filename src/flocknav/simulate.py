@@ -80,6 +80,29 @@ class Recording:
     layers: np.ndarray
     flags: np.ndarray | None = None
 
+    @staticmethod
+    def buffers(max_steps: int, every: int, n: int) -> tuple[np.ndarray, ...]:
+        """Zeroed kernel buffers for snapshots every ``every`` steps (none when 0).
+
+        ``(x, y, heading, layer, flags)``, each (max_steps // every + 1, N);
+        float64, and int8 for layers and flags.
+        """
+        s = max_steps // every + 1 if every else 0
+        floats = tuple(np.zeros((s, n)) for _ in range(3))
+        return (*floats, np.zeros((s, n), np.int8), np.zeros((s, n), np.int8))
+
+    @classmethod
+    def from_buffers(
+        cls, buffers: tuple[np.ndarray, ...], every: int, last: int, flags: bool
+    ) -> Recording | None:
+        """The snapshots a kernel wrote into :meth:`buffers` up to step ``last``."""
+        if not every:
+            return None
+        taken = last // every + 1
+        x, y, heading, layer, flag = (b[:taken] for b in buffers)
+        return cls(np.arange(taken) * every, np.stack([x, y], axis=-1), heading, layer,
+                   flag if flags else None)  # fmt: skip
+
     def to_frame(self) -> pd.DataFrame:
         """Long form: one row per snapshot and drone (step, drone, x, y, heading, layer[, flag])."""
         import pandas as pd
@@ -220,11 +243,7 @@ def run_trial(
     phi = np.zeros(length)
     counts = np.zeros((length, 3), np.int64)
     every = run.record_every
-    snaps = run.max_steps // every + 1 if every else 0
-    snap_x = np.zeros((snaps, n))
-    snap_y = np.zeros((snaps, n))
-    snap_th = np.zeros((snaps, n))
-    snap_layer = np.zeros((snaps, n), np.int8)
+    snaps = Recording.buffers(run.max_steps, every, n)
     box = params.box if params.boundary == "periodic" else 0.0
     reference = params.reference if params.informed > 0 else math.nan
     weights = np.array([0.0, params.k_alpha, params.k_beta, params.k_gamma])
@@ -233,22 +252,14 @@ def run_trial(
         box, params.radius, params.speed, params.noise, weights,
         SEQUENTIAL if params.update == "sequential" else SYNCHRONOUS,
         reference, run.threshold, run.patience, run.max_steps, rng,
-        deg, phi, counts, every, snap_x, snap_y, snap_th, snap_layer,
+        deg, phi, counts, every, *snaps[:4],
     )  # fmt: skip
     final = State(np.column_stack([x, y]), theta, state.alpha.copy(), state.demanded.copy())
 
     series = None
     if run.record_series:
         series = Series(deg[: last + 1], phi[: last + 1], counts[: last + 1])
-    recording = None
-    if every:
-        taken = last // every + 1
-        recording = Recording(
-            np.arange(taken) * every,
-            np.stack([snap_x[:taken], snap_y[:taken]], axis=-1),
-            snap_th[:taken],
-            snap_layer[:taken],
-        )
+    recording = Recording.from_buffers(snaps, every, last, flags=False)
     return TrialResult(
         trial=trial,
         seed=seed,
