@@ -70,6 +70,11 @@ TARGET_ALIGN_RATIO = 0.95  # alignment no slower than the baseline (noise allowe
 TARGET_COST_RATIO = 2.0  # flight cost / alignment cost per agent-step
 TARGET_SPEEDUP = 1.85  # Table 1 workload, 2 workers vs 1
 
+# The compiled kernels timed: the one engine, or the baseline's two kernels.
+ENGINE = ("flocknav.kernels.engine", "run")
+FLIGHT_KERNEL = ("flocknav.kernels.flocking", "run_flocking")
+ALIGNMENT_KERNEL = ("flocknav.kernels.alignment", "run_alignment")
+
 CURRENT, BASELINE = "current", "baseline"
 VERSIONS = (CURRENT, BASELINE)
 
@@ -83,23 +88,28 @@ VERSIONS = (CURRENT, BASELINE)
 class KernelClock:
     """Time every call of a compiled kernel made from Python while active.
 
-    The kernel (e.g. ``flocknav.kernels.flocking.run_flocking``) is replaced by
+    The kernel (``flocknav.kernels.engine.run``, or in the baseline
+    ``flocknav.kernels.flocking.run_flocking``) is replaced by
     a timing wrapper in every flocknav module that holds it, and put back on
     exit. ``calls`` stays 0 if the version calls no kernel of that name; the
     caller then falls back to the wall time of the whole call.
     """
 
-    def __init__(self, module: str, name: str) -> None:
+    def __init__(self, *kernels: tuple[str, str]) -> None:
+        """``kernels``: (module, name) candidates; the first one the version has is timed."""
         import importlib
 
         self.seconds = 0.0
         self.calls = 0
         self._patched: list[Any] = []
-        try:
-            mod = importlib.import_module(module)
-        except ImportError:
-            return
-        real = getattr(mod, name, None)
+        real = None
+        for module, name in kernels:
+            try:
+                real = getattr(importlib.import_module(module), name, None)
+            except ImportError:
+                continue
+            if real is not None:
+                break
         if real is None:
             return
         self._name = name
@@ -208,14 +218,11 @@ def op_info() -> dict[str, Any]:
     import flocknav
 
     hooks = {}
-    for module, name in (
-        ("flocknav.kernels.flocking", "run_flocking"),
-        ("flocknav.kernels.alignment", "run_alignment"),
-    ):
+    for module, name in (ENGINE, FLIGHT_KERNEL, ALIGNMENT_KERNEL):
         try:
-            hooks[name] = hasattr(__import__(module, fromlist=[name]), name)
+            hooks[f"{module}.{name}"] = hasattr(__import__(module, fromlist=[name]), name)
         except Exception as e:  # a broken kernel module
-            hooks[name] = f"{type(e).__name__}: {e}"
+            hooks[f"{module}.{name}"] = f"{type(e).__name__}: {e}"
     return {
         "python": platform.python_version(),
         "executable": sys.executable,
@@ -245,7 +252,7 @@ def op_flight(n: int, steps: int, calls: int, seed: int = 0) -> dict[str, Any]:
     from flocknav.navigation import run_flight
 
     params, scenario = flight_setup(n, steps)
-    clock = KernelClock("flocknav.kernels.flocking", "run_flocking")
+    clock = KernelClock(ENGINE, FLIGHT_KERNEL)
     wall = 0.0
     digests = []
     done = set()
@@ -266,7 +273,7 @@ def op_align(n: int, steps: int, calls: int, seed: int = 0) -> dict[str, Any]:
     params = alignment_params(n)
     # Patience beyond max_steps: the stopping rule can never fire.
     run = flocknav.RunParams(threshold=1.0 - 1e-12, patience=steps + 2, max_steps=steps)
-    clock = KernelClock("flocknav.kernels.alignment", "run_alignment")
+    clock = KernelClock(ENGINE, ALIGNMENT_KERNEL)
     wall = 0.0
     digests = []
     done = set()

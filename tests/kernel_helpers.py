@@ -1,10 +1,12 @@
-"""Direct calls into the compiled trial kernel, for tests that bypass the API."""
+"""Direct calls into the compiled engine, for tests that bypass the API."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from flocknav.kernels.alignment import SEQUENTIAL, SYNCHRONOUS, run_alignment
+from flocknav.kernels import engine
 
 
 def kernel_steps(
@@ -22,20 +24,25 @@ def kernel_steps(
     seed=0,
     update="synchronous",
 ):
-    """Run exactly ``steps`` updates (no stopping) and return (x, y, theta)."""
+    """Run exactly ``steps`` alignment updates (no stopping) and return (x, y, theta)."""
     x = np.array(x, dtype=float)
     y = np.array(y, dtype=float)
     theta = np.array(theta, dtype=float)
-    empty = np.empty(0)
-    snap = np.empty((0, 0))
-    run_alignment(
-        (x, y, theta, np.asarray(alpha, dtype=bool), np.asarray(demanded, dtype=float)),
-        (float(box), float(radius), float(speed), float(noise), np.array([0.0, *weights]),
-         SEQUENTIAL if update == "sequential" else SYNCHRONOUS, np.nan),
-        (2.0, 1, int(steps), 0),
+    zeros = np.zeros(x.size, np.int64)
+    snap = np.zeros((0, x.size))
+    flag = np.zeros((0, x.size), np.int8)
+    engine.run(
+        (x, y, theta, np.asarray(alpha, dtype=bool), np.asarray(demanded, dtype=float), zeros,
+         zeros.copy()),
+        (engine.VICSEK, engine.SEQUENTIAL if update == "sequential" else engine.SYNCHRONOUS,
+         float(box), float(radius), float(speed), float(noise), np.array([0.0, *weights]),
+         np.zeros(7), False),
+        engine.no_path(),
+        engine.no_obstacles(),
+        (int(steps), 0, math.nan, 1, math.nan, 0.0),
         np.random.default_rng(seed),
-        (empty, empty, np.zeros((0, 3), np.int64)),
-        (snap, snap, snap, np.empty((0, 0), np.int8)),
+        (*engine.no_series(), np.zeros((0, 3), np.int64), *engine.no_flight_measures()),
+        (snap, snap, snap, flag, flag),
     )  # fmt: skip
     return x, y, theta
 
@@ -61,31 +68,29 @@ def flight_steps(
     laps=0,
     obstacles=(),
 ):
-    """Run the flight kernel for ``steps`` steps from a given state; returns (x, y, theta)."""
-    import math
-
-    from flocknav.kernels.flocking import run_flocking
+    """Run the engine's flight for ``steps`` steps from a given state; returns (x, y, theta)."""
     from flocknav.scenarios.obstacles import encode
 
     x = np.array(x, dtype=float)
     y = np.array(y, dtype=float)
     theta = np.array(theta, dtype=float)
-    wp = np.zeros((1, 2)) if waypoints is None else np.asarray(waypoints, dtype=float)
-    kinds, geom, detect, fixed = encode(tuple(obstacles))
+    wp = np.zeros((0, 2)) if waypoints is None else np.asarray(waypoints, dtype=float)
     k = steps + 1
     m = len(obstacles)
-    empty = np.zeros((0, 0))
-    run_flocking(
-        (x, y, theta, np.asarray(knows, dtype=bool), np.zeros(x.size, np.int64),
-         np.zeros(x.size, np.int64)),
-        (float(box), float(radius), float(speed), float(noise), np.array([0.0, *weights]),
-         np.array(coefficients, dtype=float), regulation),
+    snap = np.zeros((0, x.size))
+    flag = np.zeros((0, x.size), np.int8)
+    engine.run(
+        (x, y, theta, np.asarray(knows, dtype=bool), np.full(x.size, float(heading)),
+         np.zeros(x.size, np.int64), np.zeros(x.size, np.int64)),
+        (engine.FLOCKING, engine.SYNCHRONOUS, float(box), float(radius), float(speed),
+         float(noise), np.array([0.0, *weights]), np.array(coefficients, dtype=float),
+         regulation),
         (wp, closed, math.nan if waypoints is not None else float(heading), laps),
-        (kinds, geom, detect, fixed),
-        (0.1, steps, 0),
+        encode(tuple(obstacles)),
+        (steps, 0, math.nan, 1, math.nan, 0.1),
         np.random.default_rng(seed),
-        (np.zeros((k, 3), np.int64), np.zeros(k, np.int64), np.zeros(k), np.zeros((k, m)),
-         np.zeros(m), np.zeros(3)),
-        (empty, empty, empty, np.zeros((0, 0), np.int8), np.zeros((0, 0), np.int8)),
+        (*engine.no_series(), np.zeros((k, 3), np.int64), np.zeros(k, np.int64), np.zeros(k),
+         np.zeros((k, m)), np.zeros(m), np.zeros(3)),
+        (snap, snap, snap, flag, flag),
     )  # fmt: skip
     return x, y, theta

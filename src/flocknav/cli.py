@@ -398,13 +398,11 @@ def _compile_notice(command: str, kinds: tuple[str, ...] = ()) -> None:
     by default the command's own.
     """
     from flocknav.kernels import uncached
-    from flocknav.kernels.alignment import run_alignment
-    from flocknav.kernels.flocking import run_flocking
+    from flocknav.kernels.engine import run
     from flocknav.kernels.neighbours import neighbour_lists
 
-    kernels = {"align": (run_alignment,), "flight": (run_flocking, neighbour_lists)}
-    wanted = {"align" if kind == "align" else "flight" for kind in kinds or (command,)}
-    if uncached(*(k for kind in sorted(wanted) for k in kernels[kind])):
+    flights = any(kind != "align" for kind in kinds or (command,))
+    if uncached(run, *((neighbour_lists,) if flights else ())):
         typer.echo(
             f"flocknav {command}: compiling the kernels (once; about 20 s, cached for later runs)",
             err=True,

@@ -456,13 +456,13 @@ def fly(
     rng: np.random.Generator,
     record_every: int = 0,
 ) -> tuple[Any, ...]:
-    """Run the flight kernel from ``state`` for ``scenario.max_steps`` steps at most.
+    """Run a flight on the engine from ``state`` for ``scenario.max_steps`` steps at most.
 
     Returns ``(final, last, counts, waypoint, track, mean_distance, closest,
     totals, snapshots)``: the final :class:`FlightState`, the last step, and
-    the kernel's measurement arrays (see ``kernels.flocking.run_flocking``).
+    the engine's measurement arrays (see ``kernels.engine.run``).
     """
-    from flocknav.kernels.flocking import run_flocking
+    from flocknav.kernels import engine
 
     n = params.agents
     x = state.positions[:, 0].copy()
@@ -483,8 +483,7 @@ def fly(
         if (target >= len(wp)).any():
             raise ValueError(f"state: target must be < {len(wp)}, the path's waypoints")
     else:
-        wp, closed, heading = np.zeros((1, 2)), False, path.heading
-    kinds, geom, detect, fixed = encode(scenario.obstacles)
+        wp, closed, heading = np.zeros((0, 2)), False, path.heading
     m = len(scenario.obstacles)
     k_cap = scenario.max_steps + 1
     counts = np.zeros((k_cap, 3), np.int64)
@@ -499,15 +498,16 @@ def fly(
          params.r_att, params.v_max]
     )  # fmt: skip
     weights = np.array(layer_weights(params.k_alpha, params.k_beta, params.k_gamma))
-    last = run_flocking(
-        (x, y, theta, knows, target, arrivals),
-        (box, params.radius, params.speed, params.noise, weights, coefficients,
-         params.regulation),
+    demanded = np.full(n, 0.0 if math.isnan(heading) else heading)
+    last, _ = engine.run(
+        (x, y, theta, knows, demanded, target, arrivals),
+        (engine.FLOCKING, engine.SYNCHRONOUS, box, params.radius, params.speed, params.noise,
+         weights, coefficients, params.regulation),
         (wp, closed, heading, scenario.laps),
-        (kinds, geom, detect, fixed),
-        (scenario.safety, scenario.max_steps, record_every),
+        encode(scenario.obstacles),
+        (scenario.max_steps, record_every, math.nan, 1, math.nan, scenario.safety),
         rng,
-        (counts, waypoint, track, mean_distance, closest, totals),
+        (*engine.no_series(), counts, waypoint, track, mean_distance, closest, totals),
         tuple(snaps),
     )  # fmt: skip
     final = FlightState(np.column_stack([x, y]), theta, target, arrivals)

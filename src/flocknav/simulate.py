@@ -246,13 +246,14 @@ def check_state(params: AlignmentParams, state: State) -> None:
 def advance(
     params: AlignmentParams, run: RunParams, state: State, rng: np.random.Generator
 ) -> tuple[Any, ...]:
-    """Run the alignment kernel from ``state`` until it stops (``run``), drawing from ``rng``.
+    """Run an alignment trial on the engine from ``state`` until it stops (``run``).
 
-    Returns ``(final, last, k_con, deg, phi, counts, snapshots)``: the final
-    :class:`State`, the last step, k_con (-1: censored), and the kernel's
-    series and snapshot buffers (see ``kernels.alignment.run_alignment``).
+    The noise comes from ``rng``. Returns ``(final, last, k_con, deg, phi,
+    counts, snapshots)``: the final :class:`State`, the last step, k_con (-1:
+    censored), and the engine's series and snapshot buffers (see
+    ``kernels.engine.run``).
     """
-    from flocknav.kernels.alignment import SEQUENTIAL, SYNCHRONOUS, run_alignment
+    from flocknav.kernels import engine
 
     n = params.agents
     x = state.positions[:, 0].copy()
@@ -263,17 +264,20 @@ def advance(
     phi = np.zeros(length)
     counts = np.zeros((length, 3), np.int64)
     snaps = Recording.buffers(run.max_steps, run.record_every, n)
-    box = params.space.kernel
     reference = params.reference if params.informed > 0 else math.nan
     weights = np.array(layer_weights(params.k_alpha, params.k_beta, params.k_gamma))
-    last, k_con = run_alignment(
-        (x, y, theta, state.alpha.copy(), state.demanded.copy()),
-        (box, params.radius, params.speed, params.noise, weights,
-         SEQUENTIAL if params.update == "sequential" else SYNCHRONOUS, reference),
-        (run.threshold, run.patience, run.max_steps, run.record_every),
+    zeros = np.zeros(n, np.int64)
+    update = engine.SEQUENTIAL if params.update == "sequential" else engine.SYNCHRONOUS
+    last, k_con = engine.run(
+        (x, y, theta, state.alpha.copy(), state.demanded.copy(), zeros, zeros.copy()),
+        (engine.VICSEK, update, params.space.kernel, params.radius, params.speed,
+         params.noise, weights, np.zeros(7), False),
+        engine.no_path(),
+        engine.no_obstacles(),
+        (run.max_steps, run.record_every, run.threshold, run.patience, reference, 0.0),
         rng,
-        (deg, phi, counts),
-        tuple(snaps[:4]),
+        (deg, phi, counts, *engine.no_flight_measures()),
+        (*snaps[:4], np.zeros((0, n), np.int8)),
     )  # fmt: skip
     final = State(np.column_stack([x, y]), theta, state.alpha.copy(), state.demanded.copy())
     return final, int(last), int(k_con), deg, phi, counts, snaps

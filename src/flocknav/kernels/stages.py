@@ -1,11 +1,12 @@
 """Stages shared by the compiled trial loops (alignment and flight).
 
-Both loops keep the drones sorted by cell in a float state with one drone a
-column (rows x, y first); these are the stages they share: the layer codes
-and angle wrap, the stable counting sort by cell (:func:`resort`), the layers
-of eq. 7-8 (:func:`layers`), the band of three cell rows a drone's
-candidates are read from (:func:`fill_band`) and the noise turn of a unit
-heading (:func:`turn`).
+The engine keeps the drones sorted by cell in a float state with one drone a
+column (rows ``X, Y, U, V, TH``); these are the stages alignment trials and
+flights share: the layer codes and angle wrap, the stable counting sort by
+cell (:func:`resort`), the layers of eq. 7-8 (:func:`layers`), the band of
+three cell rows a drone's candidates are read from (:func:`fill_band`), a
+drone's heading angle (:func:`angle`) and the noise turn of a unit heading
+(:func:`turn`).
 """
 
 from __future__ import annotations
@@ -21,8 +22,11 @@ ALPHA = 1
 BETA = 2
 GAMMA = 3
 
-# Rows of the position in every sorted state.
-_X, _Y = 0, 1
+# Rows of the engine's sorted state, one drone a column: position, unit
+# heading, and heading angle (NaN: the angle of the unit heading, computed
+# only where it is needed; alpha drones keep the exact angle they flew).
+X, Y, U, V, TH = 0, 1, 2, 3, 4
+NROW = 5
 
 _TWO_PI = 2.0 * math.pi
 
@@ -55,8 +59,8 @@ def resort(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
     """
     mx, my, h, x0, y0 = grid
     n = s.shape[1]
-    x = s[_X]
-    y = s[_Y]
+    x = s[X]
+    y = s[Y]
     inv_h = 1.0 / h
     ncell = mx * my
     start[: ncell + 1] = 0
@@ -69,12 +73,20 @@ def resort(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
     for c in range(ncell):
         start[c + 1] += start[c]
     fill = start[:ncell].copy()
+    rows = s.shape[0]
     for i in range(n):
         c = cell[i]
         q = fill[c]
         fill[c] = q + 1
-        for row in range(s.shape[0]):
-            s_to[row, q] = s[row, i]
+        if rows == NROW:  # the engine's state: the copy unrolled
+            s_to[X, q] = s[X, i]
+            s_to[Y, q] = s[Y, i]
+            s_to[U, q] = s[U, i]
+            s_to[V, q] = s[V, i]
+            s_to[TH, q] = s[TH, i]
+        else:
+            for row in range(rows):
+                s_to[row, q] = s[row, i]
         alpha_to[q] = alpha[i]
         ids_to[q] = ids[i]
 
@@ -88,8 +100,8 @@ def layers(s, alpha, layer, box, radius, grid, start, brute, runs):
     mx, my, h, x0, y0 = grid
     lo, hi, sx, sy = runs
     n = s.shape[1]
-    x = s[_X]
-    y = s[_Y]
+    x = s[X]
+    y = s[Y]
     r2 = radius * radius
     n_alpha = 0
     for q in range(n):
@@ -179,6 +191,13 @@ def fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv):
         by[t] = np.inf
         bu[t] = 0.0
         bv[t] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def angle(s, p):
+    """Sorted drone p's heading angle: row ``TH``, or where that is NaN the angle of ``(U, V)``."""
+    t = s[TH, p]
+    return math.atan2(s[V, p], s[U, p]) if math.isnan(t) else t
 
 
 @njit(cache=True, nogil=True)

@@ -1,0 +1,453 @@
+"""The engine: one compiled loop for alignment trials and flights.
+
+An alignment trial (paper eq. 1-12, 20-23) and a flight (eq. 13-19) are two
+configurations of the same loop. Every step is this pipeline of stages over
+one state, kept sorted by cell (rows ``X, Y, U, V, TH`` of
+:mod:`flocknav.kernels.stages`, one drone a column):
+
+1. **cells**: the cell list, and the drones counting-sorted by cell
+   (:func:`~flocknav.kernels.stages.resort`); ``ids`` maps the sorted order
+   to drone labels;
+2. **scenario flags** (eq. 13) and **layer regulation** (eq. 14-15): which
+   drones detect an obstacle, and whether they become alpha;
+3. **path**: each informed drone's demanded heading (its constant heading,
+   or at its waypoint), avoidance outranking it (eq. 15);
+4. **layers** (eq. 7-8);
+5. **measurements**: consistency and polarisation (eq. 20-22), layer counts,
+   the path's and obstacles' measures, the pair statistics (with the
+   flocking sums, in the same pass) and the snapshots;
+6. **stop**: eq. 23 with patience, the end of the path, or ``max_steps``;
+7. **noise**: one uniform draw a drone, in label order (none when eta = 0);
+8. **velocity**: ``VICSEK`` (eq. 11-12 at constant speed v0; synchronous,
+   or ``SEQUENTIAL``: Algorithm 1 in label order, in place), or
+   ``FLOCKING`` (eq. 16-19: alignment, repulsion, attraction, capped at
+   v_max);
+9. **move**: eq. 2-3, the periodic wrap, and obstacle crossings counted.
+
+Stages a configuration does not use cost nothing: no obstacles, no path, no
+series (zero-length arrays switch an output off).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from flocknav.kernels.alignment import consistency, sequential_sweep, synchronous_headings
+from flocknav.kernels.flocking import CA, CLOSE, FX, FY, NSUM, SA, ZERO, all_sums, cross_track
+from flocknav.kernels.grid import grid_shape, is_small_box, minimum_image, wrap_coordinate
+from flocknav.kernels.obstacles import avoidance_heading, crosses, signed_distance
+from flocknav.kernels.stages import (
+    NROW,
+    TH,
+    U,
+    V,
+    X,
+    Y,
+    angle,
+    layers,
+    resort,
+    turn,
+    wrap_angle,
+)
+
+# Velocity models (stage 8).
+VICSEK = 0
+FLOCKING = 1
+# Update orders of the VICSEK velocity.
+SYNCHRONOUS = 0
+SEQUENTIAL = 1
+
+
+def no_path() -> tuple[np.ndarray, bool, float, int]:
+    """The ``path`` record of a run without waypoints or a measured path."""
+    return np.zeros((0, 2)), False, math.nan, 0
+
+
+def no_obstacles() -> tuple[np.ndarray, ...]:
+    """The ``obstacles`` record of a run without obstacles."""
+    return np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(0), np.zeros(0)
+
+
+def no_series() -> tuple[np.ndarray, ...]:
+    """``deg, phi``, switched off (the first two ``measures``)."""
+    return np.zeros(0), np.zeros(0)
+
+
+def no_flight_measures() -> tuple[np.ndarray, ...]:
+    """The last five ``measures`` (waypoint ... totals), switched off."""
+    return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros(0), np.zeros(0)
+
+
+@njit(cache=True, nogil=True)
+def run(drones, model, path, obstacles, control, rng, measures, snapshots):
+    """Run one trial or flight in place; returns ``(last_step, k_con)``.
+
+    The inputs come as seven records (tuples), plus the noise generator:
+
+    drones, arrays labelled by drone (N drones): ``(x, y, theta, informed,
+        demanded, target, arrivals)``. x, y, theta: float64 (N,), the state
+        at step 0, overwritten with the state at ``last_step``; theta is the
+        heading (a flight's direction of velocity). informed: bool (N,), the
+        alpha drones of an alignment trial, the drones that know the path in
+        a flight. demanded: float64 (N,), each informed drone's constant
+        heading (theta^d of eq. 11; unused with waypoints). target,
+        arrivals: int64 (N,), each informed drone's current waypoint and the
+        waypoints it has reached, updated in place.
+    model: ``(velocity, update, box, radius, speed, noise, weights,
+        coefficients, regulation)``. velocity: VICSEK or FLOCKING; update:
+        SYNCHRONOUS or SEQUENTIAL (VICSEK only). box: side of the periodic
+        box, 0.0 for the open plane (see ``flocknav.space.Box``). radius:
+        interaction radius r (layers; VICSEK alignment). weights: float64
+        (4,), ``[unused, k_alpha, k_beta, k_gamma]``. coefficients (FLOCKING):
+        float64 (7,), ``c_align, r_align, c_rep, r_rep, c_att, r_att, v_max``
+        of eq. 16-19. regulation: detecting drones become alpha (eq. 14).
+    path (docs/model.md section 6.1): ``(wp, closed, heading, laps)``:
+        waypoints float64 (P, 2), P = 0 for none (the informed drones then
+        fly ``demanded``), closed or open; heading: the constant heading the
+        cross-track is measured from (NaN with waypoints). A flight stops
+        after ``laps`` laps of a closed path or at the end of an open one
+        (laps > 0).
+    obstacles (M): ``(kind, geometry, detection, fixed)``: int64 (M,),
+        float64 (M, 4), detection radii (M,), fixed avoidance headings (NaN:
+        along the boundary).
+    control: ``(max_steps, every, threshold, patience, reference, safety)``:
+        at most ``max_steps`` updates; snapshots every ``every`` steps (0:
+        none); eq. 23 with patience (threshold NaN: never stop on it): stop
+        once Deg >= threshold held for ``patience`` consecutive steps
+        (``k_con`` is the first of them; -1 if it never happens); reference:
+        theta_d of eq. 20, NaN for the circular mean (VEM); safety: the drone
+        collision distance (FLOCKING).
+    rng: numpy Generator for the noise.
+    measures, one row per step 0 .. max_steps, each off when of length 0:
+        ``(deg, phi, counts, waypoint, track, mean_distance, closest,
+        totals)``: deg, phi float64 (K,) consistency degree and
+        polarisation; counts int64 (K, 3) layer counts; waypoint int64 (K,)
+        the first informed drone's target; track float64 (K,) cross-track
+        distance of the centroid; mean_distance float64 (K, M) mean signed
+        distance of the drones to each obstacle; closest float64 (M,):
+        closest approach to each obstacle (min signed distance over drones
+        and steps); totals float64 (3,) (FLOCKING): minimum distance between
+        two drones (pairs within max(r, r_align, r_att, safety); inf if
+        none), drone pair-steps closer than ``safety``, and drone moves that
+        ended inside (or crossed) an obstacle.
+    snapshots every ``every`` steps: ``(x, y, heading, layer, flag)``:
+        positions, headings, layers (int8) and scenario flags s_i (int8,
+        1 informed + 2 detecting; off when of length 0), each (max_steps //
+        every + 1, N).
+    """
+    x, y, theta, informed, demanded, target, arrivals = drones
+    velocity, update, box, radius, speed, noise, weights, coefficients, regulation = model
+    wp, closed, path_heading, laps = path
+    ob_kind, ob_geom, ob_detect, ob_fixed = obstacles
+    max_steps, every, threshold, patience, reference, safety = control
+    deg_out, phi_out, counts, waypoint, track, mean_distance, closest, totals = measures
+    snap_x, snap_y, snap_th, snap_layer, snap_flag = snapshots
+    n = x.shape[0]
+    m_obs = ob_kind.shape[0]
+    flocking = velocity == FLOCKING
+    sequential = not flocking and update == SEQUENTIAL
+    # The sorted state and the buffers it is sorted into.
+    st = np.empty((NROW, n))
+    for i in range(n):
+        st[X, i] = x[i]
+        st[Y, i] = y[i]
+        st[U, i] = math.cos(theta[i])
+        st[V, i] = math.sin(theta[i])
+        st[TH, i] = theta[i]
+    kn = informed.copy()
+    ids = np.arange(n)
+    st_to = np.empty_like(st)
+    kn_to = np.empty_like(kn)
+    ids_to = np.empty_like(ids)
+    cell = np.empty(n, np.int64)
+    start = np.empty(2, np.int64)
+    runs = (np.empty(9, np.int64), np.empty(9, np.int64), np.empty(9), np.empty(9))
+    # Per sorted position, recomputed every step.
+    regulated = np.zeros(n, np.bool_)
+    detects = np.zeros(n, np.bool_)
+    avoid = np.zeros(n)
+    dem = np.zeros(n)
+    layer = np.empty(n, np.int64)
+    wu = np.empty(n)
+    wv = np.empty(n)
+    nu = np.empty(n)
+    nv = np.empty(n)
+    inv = np.empty(n if sequential else 0, np.int64)
+    sums = np.empty((NSUM, n if flocking else 0))
+    # By label.
+    noisy = noise > 0.0
+    draws = np.zeros(n)
+    half = 0.5 * noise
+    # Stage parameters.
+    c_align = r_align = c_rep = r_rep = c_att = r_att = 0.0
+    v_max = speed
+    if flocking:
+        c_align, r_align, c_rep, r_rep, c_att, r_att, v_max = (
+            coefficients[0], coefficients[1], coefficients[2], coefficients[3],
+            coefficients[4], coefficients[5], coefficients[6],
+        )  # fmt: skip
+    if flocking:
+        reach = max(radius, r_align, r_att, safety)
+    else:  # a sequential sweep must also find drones that moved earlier in the sweep
+        reach = radius + speed if sequential else radius
+    ra2 = r_align * r_align
+    # c_rep and c_att go into the pass scaled by the power of two that puts the
+    # larger in [0.5, 1) (exact), and the sums are scaled back after: tiny
+    # coefficients then neither underflow in the pass nor lose their ratio.
+    e_f = math.frexp(max(c_rep, c_att))[1]
+    forces = (r_rep, r_att, 0.0, 0.0)
+    if flocking:
+        forces = (r_rep, r_att, math.ldexp(c_rep, -e_f) / r_rep,
+                  math.ldexp(c_att, -e_f) / (r_att - r_rep))  # fmt: skip
+    reach2 = reach * reach
+    s2 = safety * safety
+    best2 = math.inf  # the smallest squared distance of a pair within reach so far
+    close_pairs = 0.0
+    hits = 0.0
+    self_close = 1.0 if s2 > 0.0 else 0.0  # each drone is "closer than safety" to itself
+    ref_u = math.cos(reference)
+    ref_v = math.sin(reference)
+    stop_on_deg = not math.isnan(threshold)
+    record_series = deg_out.shape[0] > 0
+    distance_sum = np.zeros(m_obs)
+    for mo in range(m_obs):
+        closest[mo] = math.inf
+    p_count = wp.shape[0]
+    lead = -1
+    for i in range(n):
+        if informed[i]:
+            lead = i
+            break
+    # A constant heading's path is the line through the informed drone's
+    # start, or with no informed drone through the flock's starting centroid.
+    x_start = x[lead] if lead >= 0 else (np.mean(x) if n else 0.0)
+    y_start = y[lead] if lead >= 0 else (np.mean(y) if n else 0.0)
+    streak = 0
+    k_first = 0
+    k_con = -1
+    k = 0
+    while True:
+        # 1. Cells.
+        grid = grid_shape(st[X], st[Y], box, reach)
+        mx, my = grid[0], grid[1]
+        brute = is_small_box(mx, box)
+        if not brute:
+            if start.shape[0] < mx * my + 1:
+                start = np.empty(mx * my + 1, np.int64)
+            resort(st, kn, ids, grid, cell, start, st_to, kn_to, ids_to)
+            st, st_to = st_to, st
+            kn, kn_to = kn_to, kn
+            ids, ids_to = ids_to, ids
+        px = st[X]
+        py = st[Y]
+        u = st[U]
+        v = st[V]
+        # 2. Scenario flags and regulation.
+        if m_obs > 0:
+            distance_sum[:] = 0.0
+            for p in range(n):
+                best = math.inf
+                detects[p] = False
+                for mo in range(m_obs):
+                    d = signed_distance(ob_kind[mo], ob_geom[mo], px[p], py[p])
+                    closest[mo] = min(closest[mo], d)
+                    distance_sum[mo] += d
+                    if d <= ob_detect[mo] and d < best:
+                        best = d
+                        detects[p] = True
+                        avoid[p] = avoidance_heading(
+                            ob_kind[mo], ob_geom[mo], ob_fixed[mo], px[p], py[p], u[p], v[p]
+                        )
+                regulated[p] = kn[p] or (regulation and detects[p])
+        alpha = regulated if m_obs > 0 else kn  # the alpha drones of this step
+        # 3. Path: the informed drones' demanded headings (docs/model.md section 6.1).
+        for p in range(n):
+            if not kn[p]:
+                continue
+            i = ids[p]
+            if p_count == 0:
+                dem[p] = demanded[i]
+                continue
+            w = target[i]
+            reach_x = minimum_image(wp[w, 0] - px[p], box)
+            if math.hypot(reach_x, minimum_image(wp[w, 1] - py[p], box)) <= speed:
+                arrivals[i] += 1
+                if closed:
+                    target[i] = (w + 1) % p_count
+                elif w + 1 < p_count:
+                    target[i] = w + 1
+            w = target[i]
+            if not closed and arrivals[i] >= p_count:
+                dem[p] = angle(st, p)  # end of an open path: fly on
+            else:
+                dx = minimum_image(wp[w, 0] - px[p], box)
+                dy = minimum_image(wp[w, 1] - py[p], box)
+                dem[p] = math.atan2(dy, dx)
+        if m_obs > 0:
+            for p in range(n):
+                if detects[p] and alpha[p]:
+                    dem[p] = avoid[p]  # avoidance outranks navigation (eq. 15)
+        # 4. Layers.
+        n_alpha = layers(st, alpha, layer, box, radius, grid, start, brute, runs)
+        # 5. Measurements of step k.
+        deg = 0.0
+        if stop_on_deg or record_series:
+            exact = record_series or k >= max_steps
+            deg, phi = consistency(st, alpha, n_alpha, ref_u, ref_v, threshold, exact)
+            if record_series:
+                deg_out[k] = deg
+                phi_out[k] = phi
+        if counts.shape[0] > 0:
+            for p in range(n):
+                counts[k, layer[p] - 1] += 1
+        if waypoint.shape[0] > 0:
+            cxs = 0.0
+            cys = 0.0
+            for p in range(n):
+                cxs += px[p]
+                cys += py[p]
+            waypoint[k] = target[lead] if lead >= 0 else -1
+            track[k] = cross_track(cxs / n, cys / n, wp, closed, path_heading, x_start, y_start)
+            for mo in range(m_obs):
+                mean_distance[k, mo] = distance_sum[mo] / n
+        if every > 0 and k % every == 0:
+            row = k // every
+            flags = snap_flag.shape[0] > 0
+            for p in range(n):
+                i = ids[p]
+                snap_x[row, i] = px[p]
+                snap_y[row, i] = py[p]
+                snap_th[row, i] = angle(st, p)
+                snap_layer[row, i] = layer[p]
+                if flags:
+                    snap_flag[row, i] = (1 if kn[p] else 0) + (2 if detects[p] else 0)
+        if flocking:
+            # Every pair term of the step in one pass: alignment, repulsion,
+            # attraction (eq. 16-17), and the closest pairs and collisions.
+            for p in range(n):
+                w = weights[layer[p]]
+                wu[p] = w * u[p]
+                wv[p] = w * v[p]
+            best2 = all_sums(
+                st, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, sums
+            )
+            for p in range(n):
+                close_pairs += 0.5 * (sums[CLOSE, p] - self_close)  # each pair seen from both ends
+                if sums[ZERO, p] > 1.0:  # another drone at the same point
+                    best2 = 0.0
+        # 6. Stop.
+        if stop_on_deg:
+            if deg >= threshold:
+                if streak == 0:
+                    k_first = k
+                streak += 1
+                if streak >= patience:
+                    k_con = k_first
+                    break
+            else:
+                streak = 0
+        finished = False
+        if lead >= 0 and p_count > 0 and laps > 0:
+            need = 1 + p_count * laps if closed else p_count
+            finished = arrivals[lead] >= need
+        if k >= max_steps or finished:
+            break
+        # 7. Noise.
+        if noisy:
+            for i in range(n):
+                draws[i] = rng.uniform(-half, half)
+        # 8. Velocity.
+        if sequential:
+            for p in range(n):
+                inv[ids[p]] = p
+            sequential_sweep(
+                st, alpha, inv, layer, weights, dem, draws if noisy else draws[:0],
+                box, radius, speed, grid, start, brute, runs,
+            )  # fmt: skip
+            k += 1
+            continue
+        if not flocking:
+            for p in range(n):
+                w = weights[layer[p]]
+                wu[p] = w * u[p]
+                wv[p] = w * v[p]
+            synchronous_headings(st, wu, wv, box, radius, grid, start, brute, nu, nv)
+        cap = min(speed, v_max)
+        for p in range(n):
+            draw = draws[ids[p]] if noisy else 0.0
+            if alpha[p]:  # flies its demanded heading at v0 (capped at v_max)
+                a = math.cos(dem[p])
+                b = math.sin(dem[p])
+                if draw != 0.0:
+                    a, b = turn(a, b, draw)
+                th = wrap_angle(dem[p] + draw)
+                vx = cap * a
+                vy = cap * b
+            elif not flocking:  # eq. 11-12: the normalised sum turned by the noise, at v0
+                a = nu[p]
+                b = nv[p]
+                if draw != 0.0:
+                    a, b = turn(a, b, draw)
+                th = math.nan
+                vx = speed * a
+                vy = speed * b
+            else:
+                # Eq. 16: the alignment direction as a unit vector turned by the noise.
+                sa = sums[SA, p]
+                ca = sums[CA, p]
+                if detects[p]:
+                    t_al = avoid[p] + draw  # regulation off: avoidance as alignment heading
+                    a = math.cos(t_al)
+                    b = math.sin(t_al)
+                else:
+                    if sa == 0.0 and ca == 0.0:
+                        a = u[p]
+                        b = v[p]
+                    else:
+                        h = math.hypot(sa, ca)  # (hypot: no underflow of tiny sums)
+                        a = ca / h
+                        b = sa / h
+                    if draw != 0.0:
+                        a, b = turn(a, b, draw)
+                vx = c_align * speed * a + math.ldexp(sums[FX, p], e_f)
+                vy = c_align * speed * b + math.ldexp(sums[FY, p], e_f)
+                norm = math.hypot(vx, vy)  # (hypot: a tiny speed squared would underflow)
+                if norm > 0.0:  # (divisions, not 1 / norm: a subnormal norm has no reciprocal)
+                    scale = min(norm, v_max) / norm
+                    a = vx / norm
+                    b = vy / norm
+                    vx *= scale
+                    vy *= scale
+                    th = math.nan  # the angle of (a, b), taken when needed
+                else:  # no velocity: the heading is kept
+                    a = u[p]
+                    b = v[p]
+                    th = st[TH, p]
+            # 9. Move (every sum was taken before: the update stays synchronous).
+            xn = px[p] + vx
+            yn = py[p] + vy
+            for mo in range(m_obs):
+                if crosses(ob_kind[mo], ob_geom[mo], px[p], py[p], xn, yn):
+                    hits += 1.0
+            if box > 0.0:
+                xn = wrap_coordinate(xn, box)
+                yn = wrap_coordinate(yn, box)
+            px[p] = xn
+            py[p] = yn
+            u[p] = a
+            v[p] = b
+            st[TH, p] = th
+        k += 1
+    for p in range(n):
+        i = ids[p]
+        x[i] = st[X, p]
+        y[i] = st[Y, p]
+        theta[i] = angle(st, p)
+    if totals.shape[0] > 0:
+        totals[0] = math.sqrt(best2)
+        totals[1] = close_pairs
+        totals[2] = hits
+    return k, k_con
