@@ -5,8 +5,9 @@ interaction radius r = 1, speed 0.03, noise 0, one alpha drone (drone 0,
 heading pi/4) and weights k_alpha = 10, k_beta = 5, k_gamma = 1; synchronous
 update, one thread. For each N it prints, in million agent-steps per second:
 
-* flocknav: the compiled kernel ``run_alignment``, called directly with a
-  threshold it can never reach, so that it runs exactly ``steps`` updates;
+* flocknav: the compiled engine ``flocknav.kernels.engine.run`` as an
+  alignment trial, called directly with no stopping rule, so that it runs
+  exactly ``steps`` updates;
 * numpy: a plain O(N^2) step (full N x N displacement matrices), where memory
   allows;
 * cKDTree: scipy's periodic k-d tree neighbour search plus ``np.bincount``
@@ -45,7 +46,7 @@ import scipy  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
 import flocknav  # noqa: E402
-from flocknav.kernels.alignment import SYNCHRONOUS, run_alignment  # noqa: E402
+from flocknav.kernels import engine  # noqa: E402
 
 DENSITY = 4.102
 RADIUS = 1.0
@@ -180,19 +181,23 @@ def header() -> str:
 def kernel_run(flock: Flock, steps: int) -> Flock:
     """Exactly ``steps`` synchronous updates with flocknav's compiled kernel.
 
-    Threshold 2 can never be reached, so the kernel never stops early; nothing
-    is recorded (zero-length arrays).
+    No stopping rule (threshold NaN), so the engine never stops early;
+    nothing is recorded (zero-length arrays).
     """
     x, y, theta = flock.x.copy(), flock.y.copy(), flock.theta.copy()
-    empty = np.empty(0)
-    snap = np.empty((0, 0))
-    run_alignment(
-        (x, y, theta, flock.alpha.copy(), flock.demanded.copy()),
-        (flock.box, RADIUS, SPEED, 0.0, np.array([0.0, *WEIGHTS]), SYNCHRONOUS, HEADING),
-        (2.0, 1, int(steps), 0),
+    zeros = np.zeros(x.size, np.int64)
+    snap = np.zeros((0, x.size))
+    flag = np.zeros((0, x.size), np.int8)
+    engine.run(
+        (x, y, theta, flock.alpha.copy(), flock.demanded.copy(), zeros, zeros.copy()),
+        (engine.VICSEK, engine.SYNCHRONOUS, flock.box, RADIUS, SPEED, 0.0,
+         np.array([0.0, *WEIGHTS]), np.zeros(7), False),
+        engine.no_path(),
+        engine.no_obstacles(),
+        (int(steps), 0, math.nan, 1, HEADING, 0.0),
         np.random.default_rng(0),
-        (empty, empty, np.zeros((0, 3), np.int64)),
-        (snap, snap, snap, np.empty((0, 0), np.int8)),
+        (*engine.no_series(), np.zeros((0, 3), np.int64), *engine.no_flight_measures()),
+        (snap, snap, snap, flag, flag),
     )  # fmt: skip
     return flock.moved(x, y, theta)
 

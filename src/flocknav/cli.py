@@ -468,9 +468,9 @@ def _resolve_flight(
     from flocknav.navigation import check_flights_memory
 
     every = batch["record_every"] if options.get("record") is not None else 0
-    check_flights_memory(params, scenario, batch["trials"], batch["workers"], every)
+    check_flights_memory(params, scenario, batch["trials"], batch["workers"], scenario.run(every))
     if options.get("plot") is not None:  # trial 0 again, recorded at every step
-        check_flights_memory(params, scenario, 1, 1, 1)
+        check_flights_memory(params, scenario, 1, 1, scenario.run(1))
     return params, {**batch, "scenario": scenario}
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from flocknav.params import (
     BOUNDARIES,
+    RunParams,
     check_choice,
     check_int,
     check_length,
@@ -189,6 +190,13 @@ class Scenario:
             if float(o.distance(np.array([self.informed_start]))[0]) < 0:
                 raise ValueError(f"informed_start: {self.informed_start} is inside obstacles[{k}]")
 
+    def run(self, record_every: int = 0) -> RunParams:
+        """The scenario's own run control: ``max_steps`` steps, no consistency stop.
+
+        (The flight also stops at the end of its path: ``laps``.)
+        """
+        return RunParams(threshold=None, max_steps=self.max_steps, record_every=record_every)
+
 
 def _region_overlaps(region: tuple[float, ...], o: Obstacle) -> bool:
     x0, y0, x1, y1 = region
@@ -242,12 +250,18 @@ class FlightSeries:
             flock's starting centroid).
         obstacle_distance: float64 (K, M), mean signed distance of the
             drones to each obstacle.
+        consistency, polarisation: float64 (K,), Deg (eq. 20-22; the
+            reference is a constant heading, or for waypoints the flock's
+            circular mean) and the polarisation, when the run control asked
+            for them (``record_series``); else None.
     """
 
     layer_counts: np.ndarray
     waypoint: np.ndarray
     cross_track: np.ndarray
     obstacle_distance: np.ndarray
+    consistency: np.ndarray | None = None
+    polarisation: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -375,6 +389,25 @@ def _component(
     return np.isin(label, label[roots])
 
 
+def flight_run(scenario: Scenario, run: RunParams | None, record_every: int) -> RunParams:
+    """The run control of a flight: ``run``, or the scenario's (:meth:`Scenario.run`).
+
+    ``record_every`` is a shorthand for the scenario's run recorded that often;
+    given with ``run`` as well, it is refused (it belongs in ``run``).
+    """
+    check_int("record_every", record_every, minimum=0)
+    if run is None:
+        return scenario.run(record_every)
+    if not isinstance(run, RunParams):
+        raise ValueError(f"run: got {run!r}, must be a RunParams")
+    if record_every:
+        raise ValueError(
+            f"record_every: got {record_every} as well as run; give it in run "
+            f"(RunParams.record_every) instead"
+        )
+    return run
+
+
 def run_flight(
     params: FlockingParams,
     scenario: Scenario | None = None,
@@ -383,19 +416,22 @@ def run_flight(
     trial: int = 0,
     record_every: int = 0,
     state: FlightState | None = None,
+    run: RunParams | None = None,
 ) -> FlightResult:
     """Fly one trial of ``scenario`` (default: the paper's navigation lap).
 
     ``seed`` and ``trial`` pick the stream (see :func:`flocknav.trial_seed`);
     the start is drawn from it (:func:`initial_flock`) unless ``state`` is
     given (e.g. the ``final`` of an earlier flight, to fly on), and the noise
-    always comes from it.
+    always comes from it. ``run`` (default: :meth:`Scenario.run`) says how
+    many steps at most, whether to stop once the headings are consistent,
+    and what to record; ``record_every`` alone records the scenario's run.
     """
     scenario = navigation_scenario() if scenario is None else scenario
     check_int("seed", seed, minimum=0)
     check_int("trial", trial, minimum=0)
-    check_int("record_every", record_every, minimum=0)
-    check_flights_memory(params, scenario, 1, 1, record_every)
+    run = flight_run(scenario, run, record_every)
+    check_flights_memory(params, scenario, 1, 1, run)
     rng = np.random.default_rng(trial_seed(seed, trial))
     if state is None:
         state = start_state(params, scenario, rng)
@@ -403,13 +439,17 @@ def run_flight(
         check_flight_state(params, state)
     n = params.agents
     knows = np.arange(n) < params.informed
-    flown = fly(params, scenario, state, rng, record_every)
-    final, last, counts, waypoint, track, mean_distance, closest, totals, snaps = flown
+    flown = fly(params, scenario, state, rng, run)
+    final, last, deg, phi, counts, waypoint, track, mean_distance, closest, totals, snaps = flown
     m = len(scenario.obstacles)
     end = last + 1
     following = _component(final.positions, params.radius, params.box, knows)
     dis = tuple(float(v) for v in mean_distance[max(0, end - scenario.t_dis) : end].mean(axis=0))
-    recording = Recording.from_buffers(snaps, record_every, last, flags=True)
+    recording = Recording.from_buffers(snaps, run.record_every, last, flags=True)
+    series = FlightSeries(
+        counts[:end], waypoint[:end], track[:end], mean_distance[:end],
+        deg[:end] if run.record_series else None, phi[:end] if run.record_series else None,
+    )  # fmt: skip
     return FlightResult(
         trial=trial,
         seed=seed,
@@ -423,7 +463,7 @@ def run_flight(
         min_distance=float(totals[0]),
         positions=final.positions,
         headings=final.headings,
-        series=FlightSeries(counts[:end], waypoint[:end], track[:end], mean_distance[:end]),
+        series=series,
         recording=recording,
         final=final,
     )
@@ -454,13 +494,13 @@ def fly(
     scenario: Scenario,
     state: FlightState,
     rng: np.random.Generator,
-    record_every: int = 0,
+    run: RunParams,
 ) -> tuple[Any, ...]:
-    """Run a flight on the engine from ``state`` for ``scenario.max_steps`` steps at most.
+    """Run a flight on the engine from ``state`` until ``run`` or the path stops it.
 
-    Returns ``(final, last, counts, waypoint, track, mean_distance, closest,
-    totals, snapshots)``: the final :class:`FlightState`, the last step, and
-    the engine's measurement arrays (see ``kernels.engine.run``).
+    Returns ``(final, last, deg, phi, counts, waypoint, track, mean_distance,
+    closest, totals, snapshots)``: the final :class:`FlightState`, the last
+    step, and the engine's measurement arrays (see ``kernels.engine.run``).
     """
     from flocknav.kernels import engine
 
@@ -485,14 +525,17 @@ def fly(
     else:
         wp, closed, heading = np.zeros((0, 2)), False, path.heading
     m = len(scenario.obstacles)
-    k_cap = scenario.max_steps + 1
+    k_cap = run.max_steps + 1
+    series = k_cap if run.record_series else 0
+    deg = np.zeros(series)
+    phi = np.zeros(series)
     counts = np.zeros((k_cap, 3), np.int64)
     waypoint = np.zeros(k_cap, np.int64)
     track = np.zeros(k_cap)
     mean_distance = np.zeros((k_cap, m))
     closest = np.zeros(m)
     totals = np.zeros(3)
-    snaps = Recording.buffers(scenario.max_steps, record_every, n)
+    snaps = Recording.buffers(run.max_steps, run.record_every, n)
     coefficients = np.array(
         [params.c_align, params.alignment_radius, params.c_rep, params.r_rep, params.c_att,
          params.r_att, params.v_max]
@@ -505,13 +548,14 @@ def fly(
          weights, coefficients, params.regulation),
         (wp, closed, heading, scenario.laps),
         encode(scenario.obstacles),
-        (scenario.max_steps, record_every, math.nan, 1, math.nan, scenario.safety),
+        run.control(heading, scenario.safety),
         rng,
-        (*engine.no_series(), counts, waypoint, track, mean_distance, closest, totals),
+        (deg, phi, counts, waypoint, track, mean_distance, closest, totals),
         tuple(snaps),
     )  # fmt: skip
     final = FlightState(np.column_stack([x, y]), theta, target, arrivals)
-    return final, int(last), counts, waypoint, track, mean_distance, closest, totals, snaps
+    return (final, int(last), deg, phi, counts, waypoint, track, mean_distance, closest, totals,
+            snaps)  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -565,7 +609,7 @@ def check_flights_memory(
     scenario: Scenario,
     trials: int,
     workers: int | None,
-    record_every: int,
+    run: RunParams,
 ) -> None:
     """Refuse, in one line, a batch of flights that cannot fit in the memory available."""
     import os
@@ -573,9 +617,11 @@ def check_flights_memory(
     from flocknav.resources import FLIGHT_BYTES_PER_DRONE, check_memory, grid_cells, run_bytes
 
     n = params.agents
-    steps = scenario.max_steps
+    steps = run.max_steps
+    record_every = run.record_every
     frames = steps // record_every + 1 if record_every else 0
-    series = (steps + 1) * (40.0 + 8.0 * len(scenario.obstacles))
+    per_step = 40.0 + 8.0 * len(scenario.obstacles) + (16.0 if run.record_series else 0.0)
+    series = (steps + 1) * per_step
     reach = max(params.radius, params.alignment_radius, params.r_att, scenario.safety)
     needed = run_bytes(
         n, trials, (os.cpu_count() or 1) if workers is None else workers,
@@ -597,19 +643,21 @@ def run_flights(
     workers: int | None = None,
     record_every: int = 0,
     progress: Callable[[int], None] | None = None,
+    run: RunParams | None = None,
 ) -> Flights:
     """``trials`` independent flights on ``workers`` threads; identical whatever ``workers``.
 
-    ``record_every > 0`` keeps snapshots (see :func:`run_flight`).
+    ``run`` is each flight's run control (default: the scenario's);
+    ``record_every > 0`` alone keeps snapshots (see :func:`run_flight`).
     """
     check_int("seed", seed, minimum=0)
-    check_int("record_every", record_every, minimum=0)
     scenario = navigation_scenario() if scenario is None else scenario
+    control = flight_run(scenario, run, record_every)
     check_int("trials", trials, minimum=1)
-    check_flights_memory(params, scenario, trials, workers, record_every)
+    check_flights_memory(params, scenario, trials, workers, control)
     begin = time.perf_counter()
     results = map_trials(
-        lambda i: run_flight(params, scenario, seed=seed, trial=i, record_every=record_every),
+        lambda i: run_flight(params, scenario, seed=seed, trial=i, run=control),
         trials,
         workers,
         progress,

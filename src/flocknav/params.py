@@ -303,33 +303,49 @@ class AlignmentParams:
 
 @dataclass(frozen=True)
 class RunParams:
-    """When a trial stops and what it records (docs/model.md section 7.2).
+    """How long a run goes, when it stops and what it records (docs/model.md section 7.2).
+
+    The one run control of alignment trials and flights (a flight's default
+    is its scenario's, :meth:`flocknav.navigation.Scenario.run`: its
+    ``max_steps``, no consistency stop).
 
     Attributes:
-        threshold: Deg_d of eq. 23, in (0, 1).
-        patience: a trial stops once Deg >= threshold has held for this many
+        threshold: Deg_d of eq. 23, in (0, 1); None: never stop on it.
+        patience: a run stops once Deg >= threshold has held for this many
             consecutive steps; k_con is the first of them.
         max_steps: at most this many updates; a trial that has not settled by
             then is censored ("not converged", no k_con).
-        record_series: keep Deg, polarisation and layer counts of every step.
+        record_series: keep Deg and polarisation (and for trials the layer
+            counts; flights always keep them) of every step.
         record_every: keep positions, headings and layers every this many
             steps (0: never).
     """
 
-    threshold: float = 0.9984
+    threshold: float | None = 0.9984
     patience: int = 100
     max_steps: int = 20_000
     record_series: bool = False
     record_every: int = 0
 
     def __post_init__(self) -> None:
-        check_real("threshold", self.threshold, gt=0.0, lt=1.0)
+        if self.threshold is not None:
+            check_real("threshold", self.threshold, gt=0.0, lt=1.0)
         check_int("patience", self.patience, minimum=1)
         check_int("max_steps", self.max_steps, minimum=0)
         if not isinstance(self.record_series, bool):
             raise ValueError(f"record_series: got {self.record_series!r}, must be true or false")
         check_int("record_every", self.record_every, minimum=0)
-        object.__setattr__(self, "threshold", float(self.threshold))
+        if self.threshold is not None:
+            object.__setattr__(self, "threshold", float(self.threshold))
         object.__setattr__(self, "patience", int(self.patience))
         object.__setattr__(self, "max_steps", int(self.max_steps))
         object.__setattr__(self, "record_every", int(self.record_every))
+
+    def control(self, reference: float = math.nan, safety: float = 0.0) -> tuple[Any, ...]:
+        """The engine's ``control`` record (see ``flocknav.kernels.engine.run``).
+
+        ``reference``: theta_d of eq. 20 (NaN: the circular mean); ``safety``:
+        a flight's drone collision distance.
+        """
+        threshold = math.nan if self.threshold is None else self.threshold
+        return (self.max_steps, self.record_every, threshold, self.patience, reference, safety)

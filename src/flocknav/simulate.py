@@ -274,7 +274,7 @@ def advance(
          params.noise, weights, np.zeros(7), False),
         engine.no_path(),
         engine.no_obstacles(),
-        (run.max_steps, run.record_every, run.threshold, run.patience, reference, 0.0),
+        run.control(reference),
         rng,
         (deg, phi, counts, *engine.no_flight_measures()),
         (*snaps[:4], np.zeros((0, n), np.int8)),
@@ -385,8 +385,13 @@ class Trials:
     def summary(self) -> dict[str, Any]:
         """:func:`summarise` of the trials, with the model, the wall time and
         ``reached_reference``: the fraction of trials whose final headings are
-        consistent (Deg >= threshold) with ``params.reference``."""
-        reached = [r.reference_consistency >= self.run.threshold for r in self.results]
+        consistent (Deg >= threshold) with ``params.reference`` (NaN without a
+        threshold)."""
+        threshold = self.run.threshold
+        reached = [
+            math.nan if threshold is None else r.reference_consistency >= threshold
+            for r in self.results
+        ]
         return {
             "model": self.params.model,
             "agents": self.params.agents,

@@ -36,14 +36,14 @@ from typing import TYPE_CHECKING, cast, overload
 
 import numpy as np
 
-from flocknav.params import MAX_INT, AlignmentParams, RunParams
+from flocknav.params import AlignmentParams, RunParams
 from flocknav.state import State
 
 if TYPE_CHECKING:
     from flocknav.navigation import FlightState, FlockingParams, Scenario
 
-# One update and no stopping: patience that no run can reach.
-_ONE_STEP = RunParams(max_steps=1, patience=MAX_INT)
+# One update and no stopping: no threshold.
+_ONE_STEP = RunParams(threshold=None, max_steps=1)
 
 
 @overload
@@ -105,4 +105,4 @@ def step(
     flight = cast(FlightState, state)
     check_flight_state(params, flight)  # (it refuses a State)
     scenario = navigation_scenario() if scenario is None else scenario
-    return cast(FlightState, fly(params, replace(scenario, laps=0, max_steps=1), flight, rng)[0])
+    return cast(FlightState, fly(params, replace(scenario, laps=0), flight, rng, _ONE_STEP)[0])

@@ -198,6 +198,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     # larger in [0.5, 1) (exact), and the sums are scaled back after: tiny
     # coefficients then neither underflow in the pass nor lose their ratio.
     e_f = math.frexp(max(c_rep, c_att))[1]
+    scale_back = math.ldexp(1.0, e_f)  # (|e_f| <= 333: exact, and x * 2^e_f == ldexp(x, e_f))
     forces = (r_rep, r_att, 0.0, 0.0)
     if flocking:
         forces = (r_rep, r_att, math.ldexp(c_rep, -e_f) / r_rep,
@@ -412,8 +413,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                         b = sa / h
                     if draw != 0.0:
                         a, b = turn(a, b, draw)
-                vx = c_align * speed * a + math.ldexp(sums[FX, p], e_f)
-                vy = c_align * speed * b + math.ldexp(sums[FY, p], e_f)
+                vx = c_align * speed * a + sums[FX, p] * scale_back
+                vy = c_align * speed * b + sums[FY, p] * scale_back
                 norm = math.hypot(vx, vy)  # (hypot: a tiny speed squared would underflow)
                 if norm > 0.0:  # (divisions, not 1 / norm: a subnormal norm has no reciprocal)
                     scale = min(norm, v_max) / norm
