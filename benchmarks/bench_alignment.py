@@ -191,7 +191,7 @@ def kernel_run(flock: Flock, steps: int) -> Flock:
     engine.run(
         (x, y, theta, flock.alpha.copy(), flock.demanded.copy(), zeros, zeros.copy()),
         (engine.VICSEK, engine.SYNCHRONOUS, flock.box, RADIUS, SPEED, 0.0,
-         np.array([0.0, *WEIGHTS]), np.zeros(7), False),
+         np.array([0.0, *WEIGHTS]), np.zeros(7), False, engine.ANGULAR, False),
         engine.no_path(),
         engine.no_obstacles(),
         (int(steps), 0, math.nan, 1, HEADING, 0.0),

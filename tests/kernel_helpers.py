@@ -23,6 +23,8 @@ def kernel_steps(
     noise=0.0,
     seed=0,
     update="synchronous",
+    noise_model="angular",
+    include_self=False,
 ):
     """Run exactly ``steps`` alignment updates (no stopping) and return (x, y, theta)."""
     x = np.array(x, dtype=float)
@@ -36,7 +38,7 @@ def kernel_steps(
          zeros.copy()),
         (engine.VICSEK, engine.SEQUENTIAL if update == "sequential" else engine.SYNCHRONOUS,
          float(box), float(radius), float(speed), float(noise), np.array([0.0, *weights]),
-         np.zeros(7), False),
+         np.zeros(7), False, engine.NOISE_MODELS[noise_model], include_self),
         engine.no_path(),
         engine.no_obstacles(),
         (int(steps), 0, math.nan, 1, math.nan, 0.0),
@@ -84,7 +86,7 @@ def flight_steps(
          np.zeros(x.size, np.int64), np.zeros(x.size, np.int64)),
         (engine.FLOCKING, engine.SYNCHRONOUS, float(box), float(radius), float(speed),
          float(noise), np.array([0.0, *weights]), np.array(coefficients, dtype=float),
-         regulation),
+         regulation, engine.ANGULAR, False),
         (wp, closed, math.nan if waypoints is not None else float(heading), laps),
         encode(tuple(obstacles)),
         (steps, 0, math.nan, 1, math.nan, 0.1),

@@ -111,6 +111,74 @@ def sequential_step(x, y, theta, alpha, demanded, box, radius, speed, weights, d
     return x, y, theta
 
 
+def _variant_heading(theta, c, s, w, is_alpha, dem, draw, noise_model, eta):
+    """One drone's new heading angle under a noise model (docs/physics.md), plainly."""
+    if noise_model == "angular":
+        if is_alpha:
+            return wrap_angle(dem + draw)
+        t = theta if (c == 0 and s == 0) else np.arctan2(s, c)
+        return wrap_angle(t + draw)
+    if is_alpha:
+        free = np.array([np.cos(dem), np.sin(dem)])
+    elif c == 0 and s == 0:
+        free = np.array([np.cos(theta), np.sin(theta)])
+    else:
+        free = np.array([c, s]) / np.hypot(c, s)
+    if noise_model == "vectorial" and not is_alpha:
+        m = np.array([c, s]) / w if w > 0 else np.array([np.cos(theta), np.sin(theta)])
+    else:
+        m = free
+    z = m + eta * np.array([np.cos(draw), np.sin(draw)])
+    if z[0] == 0 and z[1] == 0:
+        z = free
+    return np.arctan2(z[1], z[0])
+
+
+def variant_sums(x, y, theta, alpha, box, radius, weights, include_self):
+    """Sums of eq. 11 (cos, sin) and of the weights, each drone counting itself if asked."""
+    a = adjacency(x, y, box, radius)
+    if include_self:
+        a = a | np.eye(x.shape[0], dtype=bool)
+    k = np.array([0.0, *weights])[layers(x, y, alpha, box, radius)]
+    return (a * (k * np.cos(theta))[None, :]).sum(axis=1), (
+        a * (k * np.sin(theta))[None, :]
+    ).sum(axis=1), (a * k[None, :]).sum(axis=1)
+
+
+def variant_step(x, y, theta, alpha, dem, box, radius, speed, weights, draws, variant):
+    """One synchronous step of the Vicsek variants: variant = (noise_model, eta, include_self)."""
+    noise_model, eta, include_self = variant
+    c, s, w = variant_sums(x, y, theta, alpha, box, radius, weights, include_self)
+    new = np.array([
+        _variant_heading(theta[i], c[i], s[i], w[i], alpha[i], dem[i], draws[i], noise_model, eta)
+        for i in range(x.shape[0])
+    ])  # fmt: skip
+    return (wrap_position(x + speed * np.cos(new), box),
+            wrap_position(y + speed * np.sin(new), box), new)  # fmt: skip
+
+
+def variant_sequential(x, y, theta, alpha, dem, box, radius, speed, weights, draws, variant):
+    """Algorithm 1 literally under a variant: drone i sees the new state of drones j < i."""
+    noise_model, eta, include_self = variant
+    x, y, theta = x.copy(), y.copy(), theta.copy()
+    layer = layers(x, y, alpha, box, radius)
+    k = np.array([0.0, *weights])[layer]
+    for i in range(x.shape[0]):
+        dx, dy = displacements(x, y, box)
+        d2 = dx[i] ** 2 + dy[i] ** 2
+        nb = (d2 > 0) & (d2 <= radius * radius)
+        if include_self:
+            nb[i] = True
+        c = (k * np.cos(theta))[nb].sum()
+        s = (k * np.sin(theta))[nb].sum()
+        theta[i] = _variant_heading(
+            theta[i], c, s, k[nb].sum(), alpha[i], dem[i], draws[i], noise_model, eta
+        )
+        x[i] = wrap_position(x[i] + speed * np.cos(theta[i]), box)
+        y[i] = wrap_position(y[i] + speed * np.sin(theta[i]), box)
+    return x, y, theta
+
+
 def consistency_degree(theta: np.ndarray, alpha: np.ndarray, reference: float | None) -> float:
     """Eq. 20-22; reference None: the circular mean (VEM). Alpha drones left out."""
     if reference is None:

@@ -545,7 +545,7 @@ def fly(
     last, _ = engine.run(
         (x, y, theta, knows, demanded, target, arrivals),
         (engine.FLOCKING, engine.SYNCHRONOUS, box, params.radius, params.speed, params.noise,
-         weights, coefficients, params.regulation),
+         weights, coefficients, params.regulation, engine.ANGULAR, False),
         (wp, closed, heading, scenario.laps),
         encode(scenario.obstacles),
         run.control(heading, scenario.safety),

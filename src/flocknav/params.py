@@ -27,6 +27,7 @@ from flocknav.space import Box
 MODELS = ("vem", "vem-alpha", "wvem")
 UPDATES = ("synchronous", "sequential")
 BOUNDARIES = ("periodic", "open")
+NOISE_MODELS = ("angular", "vectorial", "vectorial-unit")
 
 PAPER_DENSITY = 4.102
 # The update depends only on the ratios of the layer weights, and the kernels
@@ -219,6 +220,14 @@ class AlignmentParams:
         update: ``"synchronous"`` (eq. 11 as written) or ``"sequential"``
             (Algorithm 1 literally, drones in label order, in place).
         boundary: ``"periodic"`` box (paper sections 4.1-4.2) or ``"open"`` plane.
+        noise_model: ``"angular"`` (the paper: the new heading turned by
+            dtheta), ``"vectorial"`` (Gregoire & Chate 2004: eta times a
+            uniform random unit vector added to the weighted mean of the
+            neighbours' headings) or ``"vectorial-unit"`` (pyvicsek: added to
+            the noise-free new heading); docs/physics.md compares them.
+        include_self: each drone counts itself among its neighbours, with its
+            own layer's weight (Vicsek et al. 1995, pyvicsek); the paper
+            (eq. 4) does not.
     """
 
     agents: int = 201
@@ -233,6 +242,8 @@ class AlignmentParams:
     reference: float = math.pi / 4
     update: str = "synchronous"
     boundary: str = "periodic"
+    noise_model: str = "angular"
+    include_self: bool = False
 
     def __post_init__(self) -> None:
         check_int("agents", self.agents, minimum=1)
@@ -247,6 +258,9 @@ class AlignmentParams:
         check_real("reference", self.reference)
         check_choice("update", self.update, UPDATES)
         check_choice("boundary", self.boundary, BOUNDARIES)
+        check_choice("noise_model", self.noise_model, NOISE_MODELS)
+        if not isinstance(self.include_self, bool):
+            raise ValueError(f"include_self: got {self.include_self!r}, must be true or false")
         # Plain Python numbers, so that equal parameters compare and hash equal.
         for f in fields(self):
             value = getattr(self, f.name)

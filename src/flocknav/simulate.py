@@ -244,11 +244,17 @@ def check_state(params: AlignmentParams, state: State) -> None:
 
 
 def advance(
-    params: AlignmentParams, run: RunParams, state: State, rng: np.random.Generator
+    params: AlignmentParams,
+    run: RunParams,
+    state: State,
+    rng: np.random.Generator,
+    *,
+    phi_only: bool = False,
 ) -> tuple[Any, ...]:
     """Run an alignment trial on the engine from ``state`` until it stops (``run``).
 
-    The noise comes from ``rng``. Returns ``(final, last, k_con, deg, phi,
+    The noise comes from ``rng``; ``phi_only`` records the polarisation of
+    every step and nothing else. Returns ``(final, last, k_con, deg, phi,
     counts, snapshots)``: the final :class:`State`, the last step, k_con (-1:
     censored), and the engine's series and snapshot buffers (see
     ``kernels.engine.run``).
@@ -260,9 +266,9 @@ def advance(
     y = state.positions[:, 1].copy()
     theta = state.headings.copy()
     length = run.max_steps + 1 if run.record_series else 0
-    deg = np.zeros(length)
-    phi = np.zeros(length)
-    counts = np.zeros((length, 3), np.int64)
+    deg = np.zeros(0 if phi_only else length)
+    phi = np.zeros(run.max_steps + 1 if phi_only else length)
+    counts = np.zeros((0 if phi_only else length, 3), np.int64)
     snaps = Recording.buffers(run.max_steps, run.record_every, n)
     reference = params.reference if params.informed > 0 else math.nan
     weights = np.array(layer_weights(params.k_alpha, params.k_beta, params.k_gamma))
@@ -271,7 +277,8 @@ def advance(
     last, k_con = engine.run(
         (x, y, theta, state.alpha.copy(), state.demanded.copy(), zeros, zeros.copy()),
         (engine.VICSEK, update, params.space.kernel, params.radius, params.speed,
-         params.noise, weights, np.zeros(7), False),
+         params.noise, weights, np.zeros(7), False, engine.NOISE_MODELS[params.noise_model],
+         params.include_self),
         engine.no_path(),
         engine.no_obstacles(),
         run.control(reference),

@@ -35,7 +35,17 @@ import math
 import numpy as np
 from numba import njit
 
-from flocknav.kernels.alignment import consistency, sequential_sweep, synchronous_headings
+from flocknav.kernels.alignment import (
+    ANGULAR,
+    VECTORIAL,
+    VECTORIAL_UNIT,
+    alpha_heading,
+    consistency,
+    noisy_heading,
+    normalise,
+    sequential_sweep,
+    synchronous_sums,
+)
 from flocknav.kernels.flocking import CA, CLOSE, FX, FY, NSUM, SA, ZERO, all_sums, cross_track
 from flocknav.kernels.grid import grid_shape, is_small_box, minimum_image, wrap_coordinate
 from flocknav.kernels.obstacles import avoidance_heading, crosses, signed_distance
@@ -50,8 +60,14 @@ from flocknav.kernels.stages import (
     layers,
     resort,
     turn,
-    wrap_angle,
 )
+
+__all__ = ["ANGULAR", "FLOCKING", "NOISE_MODELS", "SEQUENTIAL", "SYNCHRONOUS", "VECTORIAL",
+           "VECTORIAL_UNIT", "VICSEK", "no_flight_measures", "no_obstacles", "no_path",
+           "no_series", "run"]  # fmt: skip
+
+# The noise models by name (AlignmentParams.noise_model).
+NOISE_MODELS = {"angular": ANGULAR, "vectorial": VECTORIAL, "vectorial-unit": VECTORIAL_UNIT}
 
 # Velocity models (stage 8).
 VICSEK = 0
@@ -97,8 +113,11 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         arrivals: int64 (N,), each informed drone's current waypoint and the
         waypoints it has reached, updated in place.
     model: ``(velocity, update, box, radius, speed, noise, weights,
-        coefficients, regulation)``. velocity: VICSEK or FLOCKING; update:
-        SYNCHRONOUS or SEQUENTIAL (VICSEK only). box: side of the periodic
+        coefficients, regulation, noise_model, include_self)``. velocity:
+        VICSEK or FLOCKING; update: SYNCHRONOUS or SEQUENTIAL (VICSEK only);
+        noise_model: ANGULAR, VECTORIAL or VECTORIAL_UNIT and include_self:
+        a drone counts itself among its neighbours (VICSEK only; see
+        docs/physics.md). box: side of the periodic
         box, 0.0 for the open plane (see ``flocknav.space.Box``). radius:
         interaction radius r (layers; VICSEK alignment). weights: float64
         (4,), ``[unused, k_alpha, k_beta, k_gamma]``. coefficients (FLOCKING):
@@ -124,7 +143,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     measures, one row per step 0 .. max_steps, each off when of length 0:
         ``(deg, phi, counts, waypoint, track, mean_distance, closest,
         totals)``: deg, phi float64 (K,) consistency degree and
-        polarisation; counts int64 (K, 3) layer counts; waypoint int64 (K,)
+        polarisation (each on its own); counts int64 (K, 3) layer counts; waypoint int64 (K,)
         the first informed drone's target; track float64 (K,) cross-track
         distance of the centroid; mean_distance float64 (K, M) mean signed
         distance of the drones to each obstacle; closest float64 (M,):
@@ -139,7 +158,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         every + 1, N).
     """
     x, y, theta, informed, demanded, target, arrivals = drones
-    velocity, update, box, radius, speed, noise, weights, coefficients, regulation = model
+    velocity, update, box, radius, speed, noise, weights, coefficients, regulation = model[:9]
+    noise_model, include_self = model[9], model[10]
     wp, closed, path_heading, laps = path
     ob_kind, ob_geom, ob_detect, ob_fixed = obstacles
     max_steps, every, threshold, patience, reference, safety = control
@@ -149,6 +169,10 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     m_obs = ob_kind.shape[0]
     flocking = velocity == FLOCKING
     sequential = not flocking and update == SEQUENTIAL
+    if flocking:  # (the noise variants are the alignment models')
+        noise_model = ANGULAR
+        include_self = False
+    vectorial = noise_model != ANGULAR
     # The sorted state and the buffers it is sorted into.
     st = np.empty((NROW, n))
     for i in range(n):
@@ -175,12 +199,17 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     wv = np.empty(n)
     nu = np.empty(n)
     nv = np.empty(n)
+    nw = np.empty(n if vectorial else 0)  # the weights' sums W_i
+    w_self = np.empty(n if vectorial else 0)
     inv = np.empty(n if sequential else 0, np.int64)
     sums = np.empty((NSUM, n if flocking else 0))
     # By label.
     noisy = noise > 0.0
     draws = np.zeros(n)
     half = 0.5 * noise
+    # Angular noise: dtheta uniform on [-eta/2, eta/2]; vectorial: the direction
+    # of the random unit vector xi, uniform on [0, 2 pi).
+    lo_draw, hi_draw = (0.0, 2.0 * math.pi) if vectorial else (-half, half)
     # Stage parameters.
     c_align = r_align = c_rep = r_rep = c_att = r_att = 0.0
     v_max = speed
@@ -212,7 +241,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     ref_u = math.cos(reference)
     ref_v = math.sin(reference)
     stop_on_deg = not math.isnan(threshold)
-    record_series = deg_out.shape[0] > 0
+    record_deg = deg_out.shape[0] > 0
+    record_phi = phi_out.shape[0] > 0
     distance_sum = np.zeros(m_obs)
     for mo in range(m_obs):
         closest[mo] = math.inf
@@ -295,12 +325,15 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         n_alpha = layers(st, alpha, layer, box, radius, grid, start, brute, runs)
         # 5. Measurements of step k.
         deg = 0.0
-        if stop_on_deg or record_series:
-            exact = record_series or k >= max_steps
+        if stop_on_deg or record_deg:
+            exact = record_deg or k >= max_steps
             deg, phi = consistency(st, alpha, n_alpha, ref_u, ref_v, threshold, exact)
-            if record_series:
+            if record_deg:
                 deg_out[k] = deg
+            if record_phi:
                 phi_out[k] = phi
+        elif record_phi:  # the polarisation alone (steady-state runs)
+            phi_out[k] = consistency(st, alpha, n, ref_u, ref_v, threshold, False)[1]
         if counts.shape[0] > 0:
             for p in range(n):
                 counts[k, layer[p] - 1] += 1
@@ -359,14 +392,14 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         # 7. Noise.
         if noisy:
             for i in range(n):
-                draws[i] = rng.uniform(-half, half)
+                draws[i] = rng.uniform(lo_draw, hi_draw)
         # 8. Velocity.
         if sequential:
             for p in range(n):
                 inv[ids[p]] = p
             sequential_sweep(
-                st, alpha, inv, layer, weights, dem, draws if noisy else draws[:0],
-                box, radius, speed, grid, start, brute, runs,
+                st, alpha, inv, layer, (weights, box, radius, speed, include_self),
+                (noise_model, noise, draws if noisy else draws[:0], dem), grid, start, brute, runs,
             )  # fmt: skip
             k += 1
             continue
@@ -375,23 +408,32 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                 w = weights[layer[p]]
                 wu[p] = w * u[p]
                 wv[p] = w * v[p]
-            synchronous_headings(st, wu, wv, box, radius, grid, start, brute, nu, nv)
+                if vectorial:
+                    w_self[p] = w
+            synchronous_sums(st, wu, wv, w_self, box, radius, grid, start, brute, (nu, nv, nw))
+            if include_self:
+                for p in range(n):
+                    nu[p] += wu[p]
+                    nv[p] += wv[p]
+                    if vectorial:
+                        nw[p] += w_self[p]
+            if not vectorial:
+                normalise(nu, nv, u, v)
         cap = min(speed, v_max)
         for p in range(n):
             draw = draws[ids[p]] if noisy else 0.0
             if alpha[p]:  # flies its demanded heading at v0 (capped at v_max)
-                a = math.cos(dem[p])
-                b = math.sin(dem[p])
-                if draw != 0.0:
-                    a, b = turn(a, b, draw)
-                th = wrap_angle(dem[p] + draw)
+                a, b, th = alpha_heading(dem[p], noise_model, noise, draw)
                 vx = cap * a
                 vy = cap * b
-            elif not flocking:  # eq. 11-12: the normalised sum turned by the noise, at v0
-                a = nu[p]
-                b = nv[p]
-                if draw != 0.0:
-                    a, b = turn(a, b, draw)
+            elif not flocking:  # eq. 11-12: the new heading with its noise, at v0
+                if vectorial:
+                    a, b = noisy_heading(nu[p], nv[p], nw[p], u[p], v[p], noise_model, noise, draw)
+                else:  # (the sums are normalised already)
+                    a = nu[p]
+                    b = nv[p]
+                    if draw != 0.0:
+                        a, b = turn(a, b, draw)
                 th = math.nan
                 vx = speed * a
                 vy = speed * b

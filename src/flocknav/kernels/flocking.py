@@ -167,10 +167,11 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
     bu = np.empty(size)
     bv = np.empty(size)
     col = np.empty(mx + 3, np.int64)
+    none = np.empty(0)
     for cy in range(my):
         if start[cy * mx] == start[(cy + 1) * mx]:
             continue
-        fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv)
+        fill_band((x, y, wu, wv, none), (bx, by, bu, bv, none), cy, grid, box, start, col)
         for cx in range(mx):
             t0 = col[cx]
             t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach

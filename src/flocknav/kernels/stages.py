@@ -150,16 +150,23 @@ PAD = 8  # far-away weightless entries after a band: the sums may read up to 7 p
 
 
 @njit(cache=True, nogil=True)
-def fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv):
-    """Copy the drones of rows cy - 1, cy, cy + 1, shifted next to row cy, into ``b*``.
+def fill_band(src, band, cy, grid, box, start, col):
+    """Copy the drones of rows cy - 1, cy, cy + 1, shifted next to row cy, into ``band``.
 
-    The band is ordered by column (and by row within a column), with the
-    periodic images of the last and first columns added before and after, so
-    that the 3 x 3 block of cell ``(cx, cy)`` is the one contiguous range
+    ``src`` is ``(x, y, wu, wv, w)`` by sorted position and ``band`` the
+    buffers ``(bx, by, bu, bv, bw)`` they are copied into; ``w`` (the weights,
+    for the vectorial noise) is copied only when it is not empty. The band is
+    ordered by column (and by row within a column), with the periodic images
+    of the last and first columns added before and after, so that the 3 x 3
+    block of cell ``(cx, cy)`` is the one contiguous range
     ``col[cx]:col[cx + 3]``. Each drone is copied into 3 bands, instead of
     into the 9 blocks around it. ``PAD`` far-away weightless entries follow
     the band.
     """
+    x, y, wu, wv, w = src
+    bx, by, bu, bv, bw = band
+    mx, my = grid[0], grid[1]
+    weighted = w.shape[0] > 0
     rows = np.empty(3, np.int64)
     shift = np.empty(3)
     nrow = 0
@@ -179,6 +186,9 @@ def fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv):
         for k in range(nrow):
             c = rows[k] + cx
             oy = shift[k]
+            if weighted:
+                for q in range(start[c], start[c + 1]):
+                    bw[nb + q - start[c]] = w[q]
             for q in range(start[c], start[c + 1]):
                 bx[nb] = x[q] + ox
                 by[nb] = y[q] + oy
@@ -191,6 +201,8 @@ def fill_band(x, y, wu, wv, cy, mx, my, box, start, col, bx, by, bu, bv):
         by[t] = np.inf
         bu[t] = 0.0
         bv[t] = 0.0
+        if weighted:
+            bw[t] = 0.0
 
 
 @njit(cache=True, nogil=True)

@@ -1,0 +1,231 @@
+"""Steady-state runs and the order parameter: phi, its error, susceptibility and Binder cumulant.
+
+A steady-state run (docs/physics.md) discards a transient of ``transient``
+steps, then samples the polarisation phi(k) every ``every`` steps for
+``steps`` steps (at k = transient, transient + every, ... < transient +
+steps); nothing stops it early. Over ``trials`` independent trials of one
+parameter set (a *point*):
+
+* ``phi_mean``: the mean over trials of each trial's time average of phi;
+* ``phi_sem``: the standard deviation of those trial averages / sqrt(trials)
+  (None for one trial);
+* ``susceptibility`` chi = N (<phi^2> - <phi>^2) and the Binder cumulant
+  G = 1 - <phi^4> / (3 <phi^2>^2), with <.> over all samples of all trials.
+
+>>> import flocknav as fn
+>>> point = run_order(fn.AlignmentParams(agents=40, box=3.16, informed=0, noise=1.0,
+...                   k_alpha=1, k_beta=1), transient=50, steps=100, trials=2)
+>>> 0.0 <= point.phi_mean <= 1.0, point.samples
+(True, 100)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from flocknav.params import AlignmentParams, RunParams, box_for_density, check_int, check_real
+from flocknav.simulate import advance, map_trials, trial_seed
+from flocknav.state import paper_initial_state
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+
+def moments(phi: np.ndarray) -> np.ndarray:
+    """Time averages of phi, phi^2 and phi^4 of one trial's samples, as float64 (3,)."""
+    phi = np.asarray(phi, dtype=float)
+    if phi.size == 0:
+        raise ValueError("phi: got no samples, need >= 1")
+    return np.array([phi.mean(), (phi**2).mean(), (phi**4).mean()])
+
+
+def observables(trial_moments: np.ndarray, agents: int) -> dict[str, float | None]:
+    """phi_mean, phi_sem, susceptibility and Binder cumulant from per-trial moments (T, 3).
+
+    Every trial has the same number of samples, so the averages over all
+    samples of all trials are the means of the trials' averages.
+
+    >>> observables(np.array([[0.5, 0.25, 0.0625]] * 3), agents=100)
+    {'phi_mean': 0.5, 'phi_sem': 0.0, 'susceptibility': 0.0, 'binder': 0.6666666666666667}
+    """
+    m = np.asarray(trial_moments, dtype=float)
+    if m.ndim != 2 or m.shape[1] != 3 or m.shape[0] == 0:
+        raise ValueError(f"trial_moments: got shape {m.shape}, must be (trials >= 1, 3)")
+    phi, phi2, phi4 = m.mean(axis=0)
+    sem = float(m[:, 0].std(ddof=1) / math.sqrt(len(m))) if len(m) > 1 else None
+    # A flock that never moves off phi = 0 has <phi^2> = 0: its cumulant is
+    # undefined. (<phi^4> / <phi^2> first: <phi^2>^2 of a tiny phi underflows.)
+    binder = float(1.0 - phi4 / phi2 / (3.0 * phi2)) if phi2 > 0.0 else math.nan
+    return {
+        "phi_mean": float(phi),
+        "phi_sem": sem,
+        "susceptibility": float(agents * (phi2 - phi * phi)),
+        "binder": binder,
+    }
+
+
+@dataclass(frozen=True, eq=False)
+class OrderPoint:
+    """The steady state of one parameter set over ``trials`` trials.
+
+    Attributes:
+        params: the model.
+        transient, steps, every: the run (see the module docstring).
+        seed: the root seed (trial i uses stream ``trial_seed(seed, i)``).
+        moments: float64 (trials, 3), each trial's time averages of phi,
+            phi^2 and phi^4.
+        seconds: wall time.
+    """
+
+    params: AlignmentParams
+    transient: int
+    steps: int
+    every: int
+    seed: int
+    moments: np.ndarray
+    seconds: float
+
+    @property
+    def samples(self) -> int:
+        """Samples of phi per trial."""
+        return len(range(0, self.steps, self.every))
+
+    def summary(self) -> dict[str, Any]:
+        """noise, density, agents, box, phi_mean, phi_sem, susceptibility, binder."""
+        return {
+            "noise": self.params.noise,
+            "density": self.params.density,
+            "agents": self.params.agents,
+            "box": self.params.box,
+            **observables(self.moments, self.params.agents),
+        }
+
+    @property
+    def phi_mean(self) -> float:
+        return float(np.mean(self.moments[:, 0]))
+
+    @property
+    def phi_sem(self) -> float | None:
+        return observables(self.moments, self.params.agents)["phi_sem"]
+
+    @property
+    def susceptibility(self) -> float:
+        return float(observables(self.moments, self.params.agents)["susceptibility"] or 0.0)
+
+    @property
+    def binder(self) -> float:
+        return float(observables(self.moments, self.params.agents)["binder"] or 0.0)
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row per trial: stream, its time averages of phi, phi^2, phi^4, every parameter."""
+        import pandas as pd
+
+        rows = pd.DataFrame(
+            {
+                "trial": np.arange(len(self.moments)),
+                "seed": self.seed,
+                "phi": self.moments[:, 0],
+                "phi2": self.moments[:, 1],
+                "phi4": self.moments[:, 2],
+            }
+        )
+        for name, value in {
+            **asdict(self.params),
+            "transient": self.transient,
+            "steps": self.steps,
+            "every": self.every,
+        }.items():
+            rows[name] = value
+        return rows
+
+
+def check_order_run(transient: int, steps: int, every: int) -> None:
+    check_int("transient", transient, minimum=0)
+    check_int("steps", steps, minimum=1)
+    check_int("every", every, minimum=1)
+
+
+def trial_moments(
+    params: AlignmentParams, transient: int, steps: int, every: int, seed: int, trial: int
+) -> np.ndarray:
+    """One steady-state trial from the paper's initial condition: its phi moments (3,)."""
+    rng = np.random.default_rng(trial_seed(seed, trial))
+    state = paper_initial_state(params, rng)
+    run = RunParams(threshold=None, max_steps=transient + steps - 1)
+    phi = advance(params, run, state, rng, phi_only=True)[4]
+    return moments(phi[transient::every])
+
+
+def run_order(
+    params: AlignmentParams,
+    *,
+    transient: int = 1000,
+    steps: int = 1000,
+    every: int = 1,
+    trials: int = 10,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> OrderPoint:
+    """The steady state of ``params`` over ``trials`` trials (see the module docstring)."""
+    check_order_run(transient, steps, every)
+    check_int("trials", trials, minimum=1)
+    check_int("seed", seed, minimum=0)
+    from flocknav.simulate import check_trials_memory
+
+    check_trials_memory(params, RunParams(threshold=None, max_steps=transient + steps), 1, workers)
+    begin = time.perf_counter()
+    rows = map_trials(
+        lambda i: trial_moments(params, transient, steps, every, seed, i),
+        trials, workers, progress,
+    )  # fmt: skip
+    return OrderPoint(params, transient, steps, every, seed, np.array(rows),
+                      time.perf_counter() - begin)  # fmt: skip
+
+
+def grid_points(
+    params: AlignmentParams, noises: Sequence[float], densities: Sequence[float] | None
+) -> list[AlignmentParams]:
+    """The parameter sets of a curve: every noise (and density: the box for N at it) in turn."""
+    if not noises:
+        raise ValueError("noise: got no values, need >= 1")
+    for eta in noises:
+        check_real("noise", eta, ge=0.0)
+    boxes = (
+        [params.box] if not densities else [box_for_density(params.agents, d) for d in densities]
+    )
+    return [replace(params, noise=float(eta), box=box) for box in boxes for eta in noises]
+
+
+def run_curve(
+    points: Sequence[AlignmentParams],
+    *,
+    transient: int = 1000,
+    steps: int = 1000,
+    every: int = 1,
+    trials: int = 10,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[OrderPoint]:
+    """:func:`run_order` of every point, with the same trial streams (common random numbers).
+
+    ``progress(done)`` counts trials over the whole curve.
+    """
+    out: list[OrderPoint] = []
+    for k, point in enumerate(points):
+        offset = k * trials
+
+        def tick(done: int, offset: int = offset) -> None:
+            if progress:
+                progress(offset + done)
+
+        out.append(run_order(point, transient=transient, steps=steps, every=every,
+                             trials=trials, seed=seed, workers=workers, progress=tick))  # fmt: skip
+    return out

@@ -1,0 +1,108 @@
+"""Steady-state runs and the observables of the order parameter (phi, sem, chi, Binder)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import flocknav as fn
+from flocknav.order import grid_points, moments, observables, run_curve, run_order
+
+VEM = dict(informed=0, k_alpha=1.0, k_beta=1.0)
+
+
+def test_a_constant_phi_has_no_susceptibility_and_binder_two_thirds():
+    out = observables(np.stack([moments(np.full(50, 0.7))] * 4), agents=100)
+    assert out["phi_mean"] == pytest.approx(0.7, abs=1e-15)
+    assert out["phi_sem"] == pytest.approx(0.0, abs=1e-15)
+    assert out["susceptibility"] == pytest.approx(0.0, abs=1e-12)
+    assert out["binder"] == pytest.approx(2.0 / 3.0, abs=1e-12)
+
+
+@given(st.lists(st.floats(0.0, 1.0), min_size=2, max_size=40), st.integers(1, 5))
+def test_observables_equal_the_plain_formulas_over_all_samples(samples, trials):
+    """Equal-length trials: the per-trial moments give exactly the all-sample averages."""
+    rng = np.random.default_rng(len(samples) + trials)
+    phis = [rng.permutation(np.array(samples)) * rng.uniform(0.5, 1.0) for _ in range(trials)]
+    out = observables(np.stack([moments(p) for p in phis]), agents=37)
+    every = np.concatenate(phis)
+    m1, m2, m4 = every.mean(), (every**2).mean(), (every**4).mean()
+    assert out["phi_mean"] == pytest.approx(m1, abs=1e-12)
+    assert out["susceptibility"] == pytest.approx(37 * (m2 - m1 * m1), abs=1e-9)
+    if m2 > 0:
+        assert out["binder"] == pytest.approx(1 - m4 / m2 / (3 * m2), rel=1e-9, abs=1e-12)
+    else:
+        assert math.isnan(out["binder"])
+    means = np.array([p.mean() for p in phis])
+    if trials == 1:
+        assert out["phi_sem"] is None
+    else:
+        assert out["phi_sem"] == pytest.approx(means.std(ddof=1) / math.sqrt(trials), abs=1e-12)
+
+
+def test_a_trials_samples_are_its_recorded_polarisation_after_the_transient():
+    params = fn.AlignmentParams(agents=60, box=4.0, noise=1.5, **VEM)
+    point = run_order(params, transient=30, steps=41, every=4, trials=3, seed=2)
+    assert point.samples == len(range(0, 41, 4)) == 11
+    for trial in range(3):
+        r = fn.run_trial(
+            params, fn.RunParams(threshold=None, max_steps=70, record_series=True),
+            seed=2, trial=trial,
+        )  # fmt: skip
+        assert r.series is not None
+        phi = r.series.polarisation[30:71:4]
+        np.testing.assert_allclose(point.moments[trial], moments(phi), rtol=0, atol=1e-15)
+
+
+def test_order_points_share_their_trial_streams_and_count_progress():
+    params = fn.AlignmentParams(agents=30, box=3.0, include_self=True, **VEM)
+    points = grid_points(params, [0.5, 2.0], [3.0, 5.0])
+    assert [(p.noise, p.box) for p in points] == [
+        (0.5, fn.box_for_density(30, 3.0)), (2.0, fn.box_for_density(30, 3.0)),
+        (0.5, fn.box_for_density(30, 5.0)), (2.0, fn.box_for_density(30, 5.0)),
+    ]  # fmt: skip
+    seen: list[int] = []
+    curve = run_curve(points, transient=5, steps=10, trials=2, seed=4, workers=1,
+                      progress=seen.append)  # fmt: skip
+    assert seen == list(range(1, 9))
+    again = run_order(points[1], transient=5, steps=10, trials=2, seed=4)
+    np.testing.assert_array_equal(curve[1].moments, again.moments)
+    rows = curve[0].to_frame()
+    assert list(rows["trial"]) == [0, 1] and set(rows["include_self"]) == {True}
+    assert {"phi", "phi2", "phi4", "transient", "steps", "every", "noise"} <= set(rows.columns)
+
+
+def test_noise_orders_the_classic_vicsek_flock():
+    """Vicsek et al. 1995: at rho = 4, small noise orders the flock, large noise does not."""
+    params = fn.AlignmentParams(agents=100, box=5.0, include_self=True, speed=0.03, **VEM)
+    low, high = run_curve(grid_points(params, [0.2, 5.5], None), transient=400, steps=200,
+                          trials=2, seed=0)  # fmt: skip
+    assert low.phi_mean > 0.9
+    assert high.phi_mean < 0.35
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(transient=-1), r"^transient: got -1"),
+        (dict(steps=0), r"^steps: got 0"),
+        (dict(every=0), r"^every: got 0"),
+        (dict(trials=0), r"^trials: got 0"),
+    ],
+)
+def test_bad_steady_state_runs_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        run_order(fn.AlignmentParams(agents=5, box=2.0), **kwargs)
+
+
+def test_bad_curves_are_refused():
+    with pytest.raises(ValueError, match=r"^noise: got no values"):
+        grid_points(fn.AlignmentParams(), [], None)
+    with pytest.raises(ValueError, match=r"^noise: got -1"):
+        grid_points(fn.AlignmentParams(), [0.5, -1.0], None)
+    with pytest.raises(ValueError, match=r"^density: got 0"):
+        grid_points(fn.AlignmentParams(), [0.5], [0.0])
