@@ -140,9 +140,11 @@ def variant_sums(x, y, theta, alpha, box, radius, weights, include_self):
     if include_self:
         a = a | np.eye(x.shape[0], dtype=bool)
     k = np.array([0.0, *weights])[layers(x, y, alpha, box, radius)]
-    return (a * (k * np.cos(theta))[None, :]).sum(axis=1), (
-        a * (k * np.sin(theta))[None, :]
-    ).sum(axis=1), (a * k[None, :]).sum(axis=1)
+    return (
+        (a * (k * np.cos(theta))[None, :]).sum(axis=1),
+        (a * (k * np.sin(theta))[None, :]).sum(axis=1),
+        (a * k[None, :]).sum(axis=1),
+    )
 
 
 def variant_step(x, y, theta, alpha, dem, box, radius, speed, weights, draws, variant):
