@@ -22,7 +22,7 @@ from typer.core import TyperGroup
 
 from flocknav import options as option_table
 from flocknav.files import atomic
-from flocknav.params import AlignmentParams, RunParams, check_int
+from flocknav.params import AlignmentParams, RunParams, box_for_density, check_int
 from flocknav.resources import cap_workers
 from flocknav.setups import BATCH_KEYS, KEYS, build
 
@@ -237,6 +237,17 @@ def _check_files(out: Path | None, record: Path | None, plot: Path | None) -> No
         _check_figure("plot", plot)
 
 
+def _check_view(view: Path | None, frames: int, drones: int) -> None:
+    """Refuse a ``--view`` page of the wrong kind, or one that could be too large, before work."""
+    if view is None:
+        return
+    from flocknav.viewer import check_output, check_run_page
+
+    check_output(view, "view")
+    check_writable("view", view)
+    check_run_page(frames, drones, "--record-every")
+
+
 def _check_figure(option: str, path: Path) -> None:
     if path.suffix.lower() not in FIGURE_SUFFIXES:
         raise ValueError(f"{option}: got {str(path)!r}, must end in {', '.join(FIGURE_SUFFIXES)}")
@@ -256,9 +267,13 @@ def save_figure(fig: Any, path: Path) -> None:
 
 
 def _write_files(
-    record: Path | None, plot: Path | None, recorded: Any, plot_run: Callable[[], Any]
+    record: Path | None,
+    plot: Path | None,
+    recorded: Any,
+    plot_run: Callable[[], Any],
+    view: Path | None = None,
 ) -> list[str]:
-    """Write the trajectory file and the figure; returns lines that say so.
+    """Write the trajectory file, the figure and the page; returns lines that say so.
 
     ``recorded`` is the run's Trajectory (None unless recorded); ``plot_run``
     makes a trajectory of trial 0 recorded at every step, when needed.
@@ -267,6 +282,11 @@ def _write_files(
     if record is not None:
         recorded.write(record)
         lines.append(f"  trajectory       {record}")
+    if view is not None:
+        from flocknav.viewer import write_view
+
+        page = write_view(recorded, view, trial=int(recorded.trials[0]))
+        lines.append(f"  page             {view} ({page.frames} frames of trial {page.trial})")
     if plot is not None:
         import matplotlib
 
@@ -354,7 +374,8 @@ def _main(
 def _align(options: dict[str, Any]) -> None:
     """Alignment to the alpha drone in the periodic box (paper section 4.1, Table 1)."""
     out, config, record, plot = (options[k] for k in ("out", "config", "record", "plot"))
-    as_json, quiet = options["as_json"], options["quiet"]
+    as_json, quiet, page = options["as_json"], options["quiet"], options["view"]
+    recording = record is not None or page is not None
     from dataclasses import replace
 
     from flocknav.simulate import check_trials_memory, run_trials
@@ -363,7 +384,8 @@ def _align(options: dict[str, Any]) -> None:
         _check_files(out, record, plot)
         params, run, batch = resolve_align(options, config)
         every = batch["record_every"]
-        check_trials_memory(params, replace(run, record_every=every) if record else run,
+        _check_view(page, run.max_steps // every + 1, params.agents)
+        check_trials_memory(params, replace(run, record_every=every) if recording else run,
                             batch["trials"], batch["workers"])  # fmt: skip
         if plot is not None:  # trial 0 again, recorded at every step
             check_trials_memory(params, replace(run, record_every=1), 1, 1)
@@ -374,21 +396,129 @@ def _align(options: dict[str, Any]) -> None:
     _compile_notice("align")
     with _progress(batch["trials"], params.model, quiet) as progress:
         result = run_trials(
-            params, replace(run, record_every=every) if record else run,
+            params, replace(run, record_every=every) if recording else run,
             trials=batch["trials"], seed=batch["seed"], workers=batch["workers"],
             progress=progress,
         )  # fmt: skip
     summary = result.summary()
     files = _write_files(
-        record, plot, Trajectory.from_trials(result) if record else None,
+        record, plot, Trajectory.from_trials(result) if recording else None,
         lambda: Trajectory.from_trials(run_trials(
             params, replace(run, record_every=1), trials=1, seed=batch["seed"], workers=1)),
+        page,
     )  # fmt: skip
     _emit(summary, result.to_frame(), out, as_json,
           lambda: "\n".join([_report(summary, params, run, batch), *files]))  # fmt: skip
 
 
 align = app.command("align")(_command("align", _align))
+
+
+def _floats(option: str, text: str) -> list[float]:
+    """A comma-separated list of numbers (``0,0.5,1``), refused in one line if it is not one."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{option}: got {text!r}, must be numbers separated by commas") from None
+    if not values:
+        raise ValueError(f"{option}: got {text!r}, must be at least one number")
+    return values
+
+
+def _order(options: dict[str, Any]) -> None:
+    """Steady-state order parameter phi, its error, susceptibility and Binder cumulant.
+
+    Every --noise (and --density) given makes one point of a curve; each point
+    runs --trials trials from the paper's initial condition, discards
+    --transient steps and averages phi over the next --steps steps.
+    """
+    from flocknav.order import check_order_run, grid_points, run_curve
+
+    table = option_table.for_command("order")
+    given = {o.name: options[o.name] for o in table if o.role != option_table.OUTPUT}
+    # The model's options as given (the model fills in the rest); the run's
+    # and the batch's with their defaults.
+    own = ("model", "noise", "density", "transient", "steps", "every", "trials", "seed")
+    values = {k: v for k, v in given.items() if v is not None}
+    values.update({k: option_table.default("order", k) for k in own if given[k] is None})
+    values.setdefault("workers", None)
+    values.setdefault("box", None)
+    out, plot, as_json, quiet = (options[k] for k in ("out", "plot", "as_json", "quiet"))
+    try:
+        _check_out(out)
+        if plot is not None:
+            _check_figure("plot", plot)
+        noises = _floats("noise", str(values.pop("noise")))
+        densities = _floats("density", str(values.pop("density")))
+        if given["box"] is not None and given["density"] is not None:
+            raise ValueError("density: give either box or density, not both")
+        run = {k: values.pop(k) for k in ("transient", "steps", "every")}
+        check_order_run(**run)
+        batch = {k: values.pop(k) for k in ("trials", "seed", "workers")}
+        check_int("trials", batch["trials"], minimum=1)
+        check_int("seed", batch["seed"], minimum=0)
+        if batch["workers"] is not None:
+            check_int("workers", batch["workers"], minimum=1)
+        model = values.pop("model")
+        box = values.pop("box")
+        if box is None:
+            box = box_for_density(values.get("agents", 201), densities[0])
+        base = AlignmentParams.for_model(model, **values, box=box)
+        points = grid_points(base, noises, None if given["box"] is not None else densities)
+        from flocknav.simulate import check_trials_memory
+
+        check_trials_memory(base, RunParams(threshold=None, max_steps=sum(run.values())), 1,
+                            batch["workers"])  # fmt: skip
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    _compile_notice("align")
+    with _progress(len(points) * batch["trials"], "order", quiet) as progress:
+        curve = run_curve(points, **run, **batch, progress=progress)
+    rows = [point.summary() for point in curve]
+    seconds = sum(point.seconds for point in curve)
+    points_json = [{k: _json_number(v) for k, v in row.items()} for row in rows]
+    summary = {"agents": base.agents, "box": curve[0].params.box, "trials": batch["trials"],
+               "seconds": seconds, "points": points_json}  # fmt: skip
+    lines = [
+        f"flocknav order: {base.model}  N = {base.agents}  v0 = {base.speed:g}  "
+        f"r = {base.radius:g}  noise model {base.noise_model}"
+        f"{'  (each drone counts itself)' if base.include_self else ''}",
+        f"  {batch['trials']} trials a point; transient {run['transient']}, then "
+        f"{run['steps']} steps sampled every {run['every']}",
+        "      noise  density      box     phi_mean   phi_sem  susceptibility   binder",
+    ]
+    for row in rows:
+        sem = "-" if row["phi_sem"] is None else f"{row['phi_sem']:.4f}"
+        lines.append(
+            f"  {row['noise']:9.4g} {row['density']:8.4g} {row['box']:8.4g}     "
+            f"{row['phi_mean']:.4f}  {sem:>8}  {row['susceptibility']:14.4g}  "
+            f"{row['binder']:7.4f}"
+        )
+    lines.append(f"  wall time        {seconds:.2f} s")
+    if plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from flocknav.plots import order_curve
+
+        save_figure(order_curve(rows), plot)
+        lines.append(f"  figure           {plot}")
+    frame = None
+    if out is not None:
+        import pandas as pd
+
+        frame = pd.concat(
+            [p.to_frame().assign(point=k) for k, p in enumerate(curve)], ignore_index=True
+        )
+    if as_json:
+        if frame is not None:
+            write_table(frame, out)
+        typer.echo(json.dumps(summary))
+        return
+    _emit(summary, frame, out, False, lambda: "\n".join(lines))
+
+
+order = app.command("order")(_command("order", _order))
 
 
 def _compile_notice(command: str, kinds: tuple[str, ...] = ()) -> None:
@@ -467,7 +597,10 @@ def _resolve_flight(
     params, scenario = build(kind, merged)
     from flocknav.navigation import check_flights_memory
 
-    every = batch["record_every"] if options.get("record") is not None else 0
+    recording = options.get("record") is not None or options.get("view") is not None
+    every = batch["record_every"] if recording else 0
+    _check_view(options.get("view"), scenario.max_steps // batch["record_every"] + 1,
+                params.agents)  # fmt: skip
     check_flights_memory(params, scenario, batch["trials"], batch["workers"], scenario.run(every))
     if options.get("plot") is not None:  # trial 0 again, recorded at every step
         check_flights_memory(params, scenario, 1, 1, scenario.run(1))
@@ -493,7 +626,8 @@ def _navigate(options: dict[str, Any]) -> None:
         params, batch = _resolve_flight("navigate", options, config)
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    _fly("navigate", params, batch, (out, record, plot), as_json, quiet, _navigate_report)
+    paths = (out, record, plot, options["view"])
+    _fly("navigate", params, batch, paths, as_json, quiet, _navigate_report)
 
 
 navigate = app.command("navigate")(_command("navigate", _navigate))
@@ -528,7 +662,8 @@ def _avoid(options: dict[str, Any]) -> None:
         params, batch = _resolve_flight("avoid", options, config)
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    _fly("avoid", params, batch, (out, record, plot), as_json, quiet, _avoid_report)
+    paths = (out, record, plot, options["view"])
+    _fly("avoid", params, batch, paths, as_json, quiet, _avoid_report)
 
 
 avoid = app.command("avoid")(_command("avoid", _avoid))
@@ -554,7 +689,7 @@ def _fly(
     command: str,
     params: Any,
     batch: dict[str, Any],
-    paths: tuple[Path | None, Path | None, Path | None],
+    paths: tuple[Path | None, Path | None, Path | None, Path | None],
     as_json: bool,
     quiet: bool,
     details: Callable[[Any, dict[str, Any], dict[str, Any]], list[str]],
@@ -562,7 +697,8 @@ def _fly(
     from flocknav.navigation import run_flights
     from flocknav.trajectory import Trajectory
 
-    out, record, plot = paths
+    out, record, plot, page = paths
+    recording = record is not None or page is not None
     scenario = batch["scenario"]
     _compile_notice(command)
     with _progress(batch["trials"], command, quiet) as progress:
@@ -572,14 +708,15 @@ def _fly(
             trials=batch["trials"],
             seed=batch["seed"],
             workers=batch["workers"],
-            record_every=batch["record_every"] if record else 0,
+            record_every=batch["record_every"] if recording else 0,
             progress=progress,
         )
     s = flights.summary()
     files = _write_files(
-        record, plot, Trajectory.from_flights(flights, command) if record else None,
+        record, plot, Trajectory.from_flights(flights, command) if recording else None,
         lambda: Trajectory.from_flights(run_flights(
             params, scenario, trials=1, seed=batch["seed"], workers=1, record_every=1), command),
+        page,
     )  # fmt: skip
 
     def text() -> str:
@@ -623,6 +760,40 @@ def animate(
     with _progress(frames, "frames", quiet) as progress:
         done = render(traj, output, trial=trial, stride=stride, fps=fps, progress=progress)
     typer.echo(f"flocknav animate: {done} frames of trial {trial} ({traj.kind}) -> {output}")
+
+
+@app.command("view")
+def view_command(
+    trajectory: Annotated[Path, typer.Argument(help="A trajectory file written by --record")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="FILE.html")],
+    trial: Annotated[int, typer.Option(help="Which trial of the file")] = 0,
+    every: Annotated[int, typer.Option(help="Use every m-th snapshot")] = 1,
+    max_frames: Annotated[
+        int | None, typer.Option(help="At most this many frames (the first) [default: all]")
+    ] = None,
+    title: Annotated[
+        str | None, typer.Option(help="The page's title [default: from the run]")
+    ] = None,
+    max_size: Annotated[float, typer.Option(help="Refuse a page over this many MB")] = 100.0,
+) -> None:
+    """Write a recorded run as one self-contained HTML page: a player that opens offline."""
+    from flocknav.viewer import PageTooLargeError, ViewOptions, check_output, write_view
+
+    try:
+        ViewOptions(trial, every, max_frames, title, max_size)
+        check_output(output)
+        check_writable("output", output)
+        require("view", "io", "xarray", "h5netcdf", "h5py")
+        page = write_view(trajectory, output, trial=trial, every=every, max_frames=max_frames,
+                          title=title, max_size=max_size)  # fmt: skip
+    except PageTooLargeError as exc:
+        raise _fail(exc.message(cli=True)) from None
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(
+        f"flocknav view: {page.frames} frames of trial {page.trial} ({page.drones} drones, "
+        f"{page.dims}D) -> {output} ({page.size / 1e6:.2f} MB)"
+    )
 
 
 @app.command()

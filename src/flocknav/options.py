@@ -24,6 +24,9 @@ from flocknav.params import PAPER_DENSITY, AlignmentParams, RunParams
 
 COMMANDS = ("align", "navigate", "avoid")
 FLIGHTS = ("navigate", "avoid")
+# Commands whose options come from the table too, but that are not set-ups of
+# config files and sweeps.
+OTHERS = ("order",)
 
 # What an option is for: a key of the set-up, how much to run, or where results go.
 SETUP, BATCH, OUTPUT = "setup", "batch", "output"
@@ -136,29 +139,57 @@ def _constant(value: Any) -> Callable[[], Any]:
     return lambda: value
 
 
+def _steady(name: str) -> Callable[[], Any]:
+    def read() -> Any:
+        from flocknav.order import run_order
+
+        return inspect.signature(run_order).parameters[name].default
+
+    return read
+
+
 _A = ("align",)
+_AO = ("align", "order")
+_O = ("order",)
 _ALL = COMMANDS
 
 OPTIONS: tuple[Option, ...] = (
     # align: AlignmentParams (through AlignmentParams.for_model) and RunParams
     Option("model", str, "vem, vem-alpha or wvem", _A, "AlignmentParams.for_model(model)",
            _align("model")),
-    Option("agents", int, "Number of drones N", _A, "AlignmentParams.agents"),
-    Option("box", float, "Box side L", _A, "AlignmentParams.box", shown="from --density"),
+    Option("model", str, "vem, vem-alpha or wvem", _O, "AlignmentParams.for_model(model)",
+           _constant("vem")),
+    Option("agents", int, "Number of drones N", _AO, "AlignmentParams.agents"),
+    Option("box", float, "Box side L", _AO, "AlignmentParams.box", shown="from --density"),
     Option("density", float, "Density N/L^2 used for L", _A, "box_for_density(density)",
            _constant(PAPER_DENSITY)),
-    Option("radius", float, "Interaction radius r", _A, "AlignmentParams.radius"),
-    Option("speed", float, "Speed v0", _A, "AlignmentParams.speed"),
+    Option("density", str, "Densities N/L^2 used for L, comma-separated", _O,
+           "box_for_density(density)", _constant(f"{PAPER_DENSITY:g}")),
+    Option("radius", float, "Interaction radius r", _AO, "AlignmentParams.radius"),
+    Option("speed", float, "Speed v0", _AO, "AlignmentParams.speed"),
     Option("noise", float, "Noise intensity eta", _A, "AlignmentParams.noise"),
-    Option("k_alpha", float, "Weight of alpha drones", _A, "AlignmentParams.k_alpha"),
-    Option("k_beta", float, "Weight of beta drones", _A, "AlignmentParams.k_beta"),
-    Option("k_gamma", float, "Weight of gamma drones", _A, "AlignmentParams.k_gamma"),
-    Option("informed", int, "Alpha drones", _A, "AlignmentParams.informed",
+    Option("noise", str, "Noise intensities eta, comma-separated", _O, "AlignmentParams.noise",
+           _constant(f"{AlignmentParams().noise:g}")),
+    Option("noise_model", str, "angular, vectorial or vectorial-unit", _AO,
+           "AlignmentParams.noise_model"),
+    Option("include_self", bool, "Each drone counts itself among its neighbours", _AO,
+           "AlignmentParams.include_self", flag="--include-self/--no-include-self"),
+    Option("k_alpha", float, "Weight of alpha drones", _AO, "AlignmentParams.k_alpha"),
+    Option("k_beta", float, "Weight of beta drones", _AO, "AlignmentParams.k_beta"),
+    Option("k_gamma", float, "Weight of gamma drones", _AO, "AlignmentParams.k_gamma"),
+    Option("informed", int, "Alpha drones", _AO, "AlignmentParams.informed",
            shown="1; vem: 0"),
-    Option("reference", float, "Alpha heading / reference, radians", _A,
+    Option("reference", float, "Alpha heading / reference, radians", _AO,
            "AlignmentParams.reference", shown="pi/4"),
-    Option("update", str, "synchronous or sequential", _A, "AlignmentParams.update"),
-    Option("boundary", str, "periodic or open", _A, "AlignmentParams.boundary"),
+    Option("update", str, "synchronous or sequential", _AO, "AlignmentParams.update"),
+    Option("boundary", str, "periodic or open", _AO, "AlignmentParams.boundary"),
+    # order: the steady-state run
+    Option("transient", int, "Steps discarded before sampling", _O, "run_order(transient)",
+           _steady("transient")),
+    Option("steps", int, "Steps sampled after the transient", _O, "run_order(steps)",
+           _steady("steps")),
+    Option("every", int, "Sample phi every this many steps", _O, "run_order(every)",
+           _steady("every")),
     Option("threshold", float, "Consistency threshold Deg_d", _A, "RunParams.threshold"),
     Option("patience", int, "Steps Deg must stay above threshold", _A, "RunParams.patience"),
     Option("max_steps", int, "Step limit k_max", _A, "RunParams.max_steps"),
@@ -203,17 +234,22 @@ OPTIONS: tuple[Option, ...] = (
            _scenario("navigate", "safety")),
     # how much to run
     Option("trials", int, "Independent trials", _A, "trials", _constant(100), role=BATCH),
+    Option("trials", int, "Independent trials per point", _O, "trials", _steady("trials"),
+           role=BATCH),
     Option("trials", int, "Independent flights", FLIGHTS, "trials", _constant(10), role=BATCH),
-    Option("seed", int, "Root seed", _ALL, "seed", _constant(0), role=BATCH),
-    Option("workers", int, "Parallel workers", _ALL, "workers", shown="all cores", role=BATCH),
+    Option("seed", int, "Root seed", _ALL + _O, "seed", _constant(0), role=BATCH),
+    Option("workers", int, "Parallel workers", _ALL + _O, "workers", shown="all cores",
+           role=BATCH),
     # where the results go
     Option("out", Path, "Write one row per trial to FILE (.parquet or .csv)", _A, "out",
            role=OUTPUT),
     Option("out", Path, "One row per flight (.parquet or .csv)", FLIGHTS, "out", role=OUTPUT),
+    Option("out", Path, "One row per trial and point: its time averages of phi, phi^2, phi^4 "
+           "(.parquet or .csv)", _O, "out", role=OUTPUT),
     Option("config", Path, "TOML file of the same options (underscored keys)", _A, "config",
            role=OUTPUT),
     Option("config", Path, "TOML file of the same options", FLIGHTS, "config", role=OUTPUT),
-    Option("as_json", bool, "Print the summary as JSON", _ALL, "as_json", flag="--json",
+    Option("as_json", bool, "Print the summary as JSON", _ALL + _O, "as_json", flag="--json",
            role=OUTPUT),
     Option("record", Path, "Record snapshots of every trial to FILE.nc (netCDF)", _ALL, "record",
            role=OUTPUT),
@@ -223,14 +259,19 @@ OPTIONS: tuple[Option, ...] = (
            "run_flights(record_every)", _constant(1), role=BATCH),
     Option("plot", Path, "Draw trial 0's figure to FILE (.png, .pdf, .svg)", _ALL, "plot",
            role=OUTPUT),
-    Option("quiet", bool, "No progress bar", _ALL, "quiet", role=OUTPUT),
+    Option("view", Path, "Write trial 0 as a browser page to FILE.html (recorded every "
+           "--record-every steps)", _ALL, "view", role=OUTPUT),
+    Option("plot", Path, "Draw phi against eta with error bars, chi and G to FILE", _O, "plot",
+           role=OUTPUT),
+    Option("quiet", bool, "No progress bar", _ALL + _O, "quiet", role=OUTPUT),
 )  # fmt: skip
 
 
 def for_command(command: str) -> tuple[Option, ...]:
     """The command's options, in the order its --help lists them."""
-    if command not in COMMANDS:
-        raise ValueError(f"command: got {command!r}, must be one of {', '.join(COMMANDS)}")
+    if command not in COMMANDS + OTHERS:
+        known = ", ".join(COMMANDS + OTHERS)
+        raise ValueError(f"command: got {command!r}, must be one of {known}")
     return tuple(o for o in OPTIONS if command in o.commands)
 
 
@@ -279,6 +320,7 @@ __all__ = [
     "COMMANDS",
     "FLIGHTS",
     "OPTIONS",
+    "OTHERS",
     "OUTPUT",
     "SETUP",
     "Option",

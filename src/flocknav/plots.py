@@ -250,3 +250,33 @@ def figure(traj: Trajectory, trial: int = 0) -> Figure:
     ax.set_title(f"{traj.kind}: k_beta = {params['k_beta']:g}, regulation "
                  f"{'on' if params['regulation'] else 'off'}")  # fmt: skip
     return fig
+
+
+def order_curve(points: Sequence[dict[str, Any]]) -> Figure:
+    """phi against eta with its standard error, and chi and G beside it, one line per density.
+
+    ``points`` are :meth:`flocknav.order.OrderPoint.summary` dicts (noise,
+    density, phi_mean, phi_sem, susceptibility, binder).
+    """
+    import matplotlib.pyplot as plt
+
+    fig, (ax_phi, ax_chi, ax_g) = plt.subplots(1, 3, figsize=(13, 4))
+    for density in sorted({p["density"] for p in points}):
+        row = sorted((p for p in points if p["density"] == density), key=lambda p: p["noise"])
+        eta = [p["noise"] for p in row]
+        sem = [p["phi_sem"] if p["phi_sem"] is not None else 0.0 for p in row]
+        label = f"rho = {density:.3g}"
+        ax_phi.errorbar(eta, [p["phi_mean"] for p in row], yerr=sem, marker="o", ms=3,
+                        capsize=2, label=label)  # fmt: skip
+        ax_chi.plot(eta, [p["susceptibility"] for p in row], marker="o", ms=3, label=label)
+        ax_g.plot(eta, [p["binder"] for p in row], marker="o", ms=3, label=label)
+    ax_phi.set_ylabel(r"$\phi$ (bars: standard error)")
+    ax_phi.set_ylim(0.0, 1.02)
+    ax_chi.set_ylabel(r"susceptibility $\chi = N(\langle\phi^2\rangle - \langle\phi\rangle^2)$")
+    ax_g.set_ylabel(r"Binder cumulant $G = 1 - \langle\phi^4\rangle / 3\langle\phi^2\rangle^2$")
+    for ax in (ax_phi, ax_chi, ax_g):
+        ax.set_xlabel(r"noise $\eta$")
+        ax.legend(fontsize="small")
+    fig.suptitle(f"steady state, N = {points[0]['agents']}")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,101 @@
+"""`flocknav order`: the steady-state curve from the command line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+import flocknav as fn
+from flocknav.cli import app
+from flocknav.order import run_order
+
+runner = CliRunner()
+SMALL = ["order", "--agents", "30", "--transient", "20", "--steps", "30", "--trials", "2",
+         "--quiet"]  # fmt: skip
+POINT_KEYS = {"noise", "density", "agents", "box", "phi_mean", "phi_sem", "susceptibility",
+              "binder"}  # fmt: skip
+
+
+def invoke(*args: str):
+    return runner.invoke(app, list(args))
+
+
+def test_order_json_gives_one_point_per_noise_and_density(tmp_path):
+    out = tmp_path / "order.parquet"
+    result = invoke(*SMALL, "--noise", "0.5,2", "--density", "2,4", "--json", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert set(summary) == {"agents", "box", "trials", "seconds", "points"}
+    assert summary["agents"] == 30 and summary["trials"] == 2
+    points = summary["points"]
+    assert [(p["noise"], round(p["density"])) for p in points] == [
+        (0.5, 2),
+        (2.0, 2),
+        (0.5, 4),
+        (2.0, 4),
+    ]
+    assert all(set(p) == POINT_KEYS for p in points)
+    # The same numbers as the API: VEM (the command's default model) at that point.
+    params = fn.AlignmentParams.for_model("vem", agents=30, box=fn.box_for_density(30, 4.0),
+                                          noise=2.0)  # fmt: skip
+    api = run_order(params, transient=20, steps=30, trials=2, seed=0).summary()
+    assert points[3]["phi_mean"] == pytest.approx(api["phi_mean"], abs=1e-15)
+    assert points[3]["binder"] == pytest.approx(api["binder"], abs=1e-15)
+    rows = pd.read_parquet(out)
+    assert len(rows) == 8 and list(rows["point"]) == [0, 0, 1, 1, 2, 2, 3, 3]
+    means = rows.groupby("point")["phi"].mean().to_numpy()
+    np.testing.assert_allclose(means, [p["phi_mean"] for p in points], atol=1e-15)
+
+
+def test_order_text_and_plot(tmp_path):
+    plot = tmp_path / "phi.png"
+    result = invoke(*SMALL, "--noise", "0,3", "--box", "3", "--include-self",
+                    "--noise-model", "vectorial", "--plot", str(plot))  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "noise model vectorial  (each drone counts itself)" in result.output
+    assert plot.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--noise", "1,x"], "error: noise: got '1,x', must be numbers separated by commas"),
+        (["--noise", ","], "error: noise: got ',', must be at least one number"),
+        (["--noise", "-1"], "error: noise: got -1.0, must be"),
+        (["--density", "0"], "error: density: got 0.0, must be"),
+        (["--box", "3", "--density", "2"], "error: density: give either box or density"),
+        (["--steps", "0"], "error: steps: got 0, must be an integer >= 1"),
+        (["--every", "0"], "error: every: got 0, must be an integer >= 1"),
+        (["--noise-model", "gauss"], "error: noise_model: got 'gauss', must be one of"),
+        (["--model", "wvem", "--informed", "0"], "error: informed: got 0, but model wvem"),
+        (["--out", "x.txt"], "error: out: got 'x.txt', must end in"),
+    ],
+)
+def test_bad_order_options_are_refused_in_one_line(args, message):
+    result = invoke(*SMALL, *args)
+    assert result.exit_code == 2
+    assert result.output.startswith(message), result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_the_physics_page_examples_run(tmp_path):
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "physics.md").read_text()
+    for code in re.findall(r"```python\n(.*?)```", page, flags=re.S):
+        exec(compile(code, "docs/physics.md", "exec"), {})
+    (command,) = re.findall(r"```bash\n(.*?)```", page, flags=re.S)
+    assert command.startswith("flocknav order ")
+    exe = Path(sys.executable).parent / "flocknav"
+    done = subprocess.run(command.replace("flocknav", str(exe), 1).split(), cwd=tmp_path,
+                          capture_output=True, text=True, check=False)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "phi.png").stat().st_size > 10_000
+    assert "noise model angular  (each drone counts itself)" in done.stdout
