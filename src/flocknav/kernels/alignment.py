@@ -208,7 +208,7 @@ def synchronous_sums(s, wu, wv, w, box, radius, grid, start, brute, sums):
     by = np.empty(size)
     bu = np.empty(size)
     bv = np.empty(size)
-    bw = np.empty(size if weighted else 0)
+    bw = np.empty(size) if weighted else w  # (empty: no weights)
     col = np.empty(mx + 3, np.int64)
     for cy in range(my):
         if start[cy * mx] == start[(cy + 1) * mx]:

@@ -408,8 +408,9 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                 w = weights[layer[p]]
                 wu[p] = w * u[p]
                 wv[p] = w * v[p]
-                if vectorial:
-                    w_self[p] = w
+            if vectorial:
+                for p in range(n):
+                    w_self[p] = weights[layer[p]]
             synchronous_sums(st, wu, wv, w_self, box, radius, grid, start, brute, (nu, nv, nw))
             if include_self:
                 for p in range(n):
@@ -419,6 +420,28 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                         nw[p] += w_self[p]
             if not vectorial:
                 normalise(nu, nv, u, v)
+            if not vectorial and m_obs == 0:  # the plain Vicsek move, in one tight loop
+                for p in range(n):
+                    if alpha[p]:
+                        a, b, st[TH, p] = alpha_heading(dem[p], noise_model, noise,
+                                                        draws[ids[p]] if noisy else 0.0)  # fmt: skip
+                    else:
+                        a = nu[p]
+                        b = nv[p]
+                        if noisy:
+                            a, b = turn(a, b, draws[ids[p]])
+                        st[TH, p] = math.nan
+                    xn = px[p] + speed * a
+                    yn = py[p] + speed * b
+                    if box > 0.0:
+                        xn = wrap_coordinate(xn, box)
+                        yn = wrap_coordinate(yn, box)
+                    px[p] = xn
+                    py[p] = yn
+                    u[p] = a
+                    v[p] = b
+                k += 1
+                continue
         cap = min(speed, v_max)
         for p in range(n):
             draw = draws[ids[p]] if noisy else 0.0
