@@ -1067,9 +1067,16 @@ def header(workers: dict[str, Worker], pythons: dict[str, str], cfg: Config, ref
             want = git("rev-parse", f"{ref}^{{commit}}", cwd=src)
             if want and git("rev-parse", "HEAD", cwd=src) != want:
                 lines.append(f"           WARNING: the baseline is not at {ref}")
-        missing = [k for k, ok in info["hooks"].items() if ok is not True]
-        if missing:
-            lines.append(f"           kernels not found ({missing}): those rates time whole calls")
+        hooks = info["hooks"]
+        found = [k for k, ok in hooks.items() if ok is True]
+        engine = f"{ENGINE[0]}.{ENGINE[1]}"
+        pair = [f"{m}.{n}" for m, n in (FLIGHT_KERNEL, ALIGNMENT_KERNEL)]
+        if engine in found:
+            lines.append(f"           timing the kernel {engine}")
+        elif all(k in found for k in pair):
+            lines.append(f"           timing the kernels {' and '.join(pair)}")
+        else:
+            lines.append(f"           kernels not found ({hooks}): those rates time whole calls")
     return lines
 
 

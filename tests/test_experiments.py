@@ -38,7 +38,12 @@ def test_every_module_registers_its_experiments():
     modules = {m.name for m in pkgutil.iter_modules(pkg.__path__)} - {"common", "report"}
     registered = {fn.__module__.rsplit(".", 1)[1] for fn in EXPERIMENTS.values()}
     assert modules == registered
-    assert list(EXPERIMENTS) == ["table1", *[f"fig{k}" for k in range(3, 11)]]
+    assert list(EXPERIMENTS) == [
+        "table1",
+        *[f"fig{k}" for k in range(3, 11)],
+        "vicsek1995",
+        "chate2004",
+    ]
 
 
 @pytest.mark.parametrize("name", list(EXPERIMENTS))
@@ -111,12 +116,37 @@ def test_flight_summaries(results):
     assert fig10["closest_approach"]["on"] > 0
 
 
+def test_classic_summaries(results):
+    vicsek = json.loads((results / "vicsek1995.json").read_text())
+    assert set(vicsek["phi_eta"]) == {"40", "100"} and vicsek["beta_published"] == 0.45
+    low, *_, high = vicsek["phi_eta"]["100"]
+    assert low["phi"] > high["phi"]  # ordered at low noise
+    chate = json.loads((results / "chate2004.json").read_text())
+    assert set(chate["sizes"]) == {"64", "128"} and isinstance(chate["dip_seen"], bool)
+    rows = pd.read_parquet(results / "chate2004.parquet")
+    assert set(rows["noise_model"]) == {"vectorial"} and set(rows["speed"]) == {0.5}
+
+
+def test_power_law_fit_recovers_a_known_curve():
+    from flocknav.experiments.classic import fit_power_law
+
+    eta = [0.5 * k for k in range(12)]
+    phi = [0.5 * (3.2 - e) ** 0.4 if e < 3.2 else 0.01 for e in eta]
+    fit = fit_power_law(eta, phi, floor=0.05)
+    assert fit is not None
+    assert fit["eta_c"] == pytest.approx(3.2, abs=0.01)
+    assert fit["beta"] == pytest.approx(0.4, abs=0.01)
+    assert fit_power_law([1.0, 2.0], [0.5, 0.4], floor=0.05) is None
+
+
 def test_report_gathers_everything(results):
     report = (results / "report.md").read_text()
     for name in EXPERIMENTS:
         assert f"]({name}.png)" in report
     assert "| 201 | 7 | wvem | 238.57 |" in report
     assert "Drones per layer (alpha / beta / gamma) in the snapshots: k = 0: 1 / " in report
+    assert "the 1995 abstract quotes beta ~ 0.45" in report or "Too few ordered" in report
+    assert "Binder cumulant minimum" in report
 
 
 def test_saturation_rule():

@@ -1,4 +1,4 @@
-"""The paper's experiments (docs/model.md section 8.3), each from one call.
+"""The paper's experiments (docs/model.md section 8.3) and the classic Vicsek ones, each one call.
 
 ``EXPERIMENTS`` maps every name to the function that runs it; every module
 of this folder registers its experiments here, and a test checks that each
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from flocknav.experiments import evolution, flights, radius, table1, weights
+from flocknav.experiments import classic, evolution, flights, radius, table1, weights
 from flocknav.experiments.common import Outcome, Settings, write_outcome
 
 EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
@@ -22,6 +22,9 @@ EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
     "fig8": radius.run_fig8,
     "fig9": flights.run_fig9,
     "fig10": flights.run_fig10,
+    # Beyond the paper: the classic Vicsek results (docs/physics.md).
+    "vicsek1995": classic.run_vicsek1995,
+    "chate2004": classic.run_chate2004,
 }
 
 

@@ -147,7 +147,7 @@ def run_vicsek1995(settings: Settings) -> Outcome:
 
 
 def run_chate2004(settings: Settings) -> Outcome:
-    """Gregoire & Chate 2004: vectorial noise at rho = 2, v0 = 0.5; phi and G across the transition."""
+    """Gregoire & Chate 2004: vectorial noise, rho = 2, v0 = 0.5; phi and G over the transition."""
     import matplotlib.pyplot as plt
     import pandas as pd
 

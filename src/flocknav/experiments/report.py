@@ -19,6 +19,8 @@ TITLES = {
     "fig8": "Figure 8 - convergence time against the interaction radius",
     "fig9": "Figure 9 - flocking navigation (section 4.3.1)",
     "fig10": "Figure 10 - obstacle avoidance with and without layer regulation (section 4.3.2)",
+    "vicsek1995": "Beyond the paper: Vicsek et al. 1995, Fig. 2 (docs/physics.md)",
+    "chate2004": "Beyond the paper: Gregoire & Chate 2004, vectorial noise (docs/physics.md)",
 }
 
 
@@ -92,6 +94,32 @@ def _highlights(name: str, s: Any) -> list[str]:
             f"of {s[k]['trials']}."
             for k in ("on", "off")
         ]
+    if name == "vicsek1995":
+        fit = s["fit"]
+        if fit is None:
+            return ["Too few ordered points for the power-law fit."]
+        return [
+            f"Fit of phi ~ (eta_c - eta)^beta for N = {fit['agents']}: eta_c = "
+            f"{fit['eta_c']:.2f}, beta = {fit['beta']:.2f} ({fit['points']:.0f} points; method "
+            "in flocknav.experiments.classic.fit_power_law); the 1995 abstract quotes beta ~ "
+            f"{s['beta_published']}.",
+            "A finite flock and a finite run round the curve off near eta_c, and the fitted beta "
+            "depends on the fitted range; the published value came from larger flocks "
+            "(N up to 10,000) and its own fit, so agreement within ~0.1 is what to expect.",
+        ]
+    if name == "chate2004":
+        lines = [
+            f"N = {n}: Binder cumulant minimum {v['binder_min']:.3f}"
+            f"{' (below 1/3: a dip)' if v['dip'] else ''}."
+            for n, v in s["sizes"].items()
+        ]
+        verdict = (
+            "The dip of G below 1/3 that marks the discontinuous transition appears."
+            if s["dip_seen"]
+            else "No dip of G below 1/3 at these sizes: Gregoire & Chate see it only for large "
+            "systems (L of order 100 and more), beyond what this run covers."
+        )
+        return [*lines, verdict]
     if name == "fig7":
         return [
             f"{k}: {v['clusters']} clusters; {v['aligned_with_alpha']} drones within 0.05 rad "

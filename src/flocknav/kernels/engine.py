@@ -423,8 +423,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
             if not vectorial and m_obs == 0:  # the plain Vicsek move, in one tight loop
                 for p in range(n):
                     if alpha[p]:
-                        a, b, st[TH, p] = alpha_heading(dem[p], noise_model, noise,
-                                                        draws[ids[p]] if noisy else 0.0)  # fmt: skip
+                        draw = draws[ids[p]] if noisy else 0.0
+                        a, b, st[TH, p] = alpha_heading(dem[p], noise_model, noise, draw)
                     else:
                         a = nu[p]
                         b = nv[p]
