@@ -130,13 +130,15 @@ def test_classic_summaries(results):
 def test_power_law_fit_recovers_a_known_curve():
     from flocknav.experiments.classic import fit_power_law
 
-    eta = [0.5 * k for k in range(12)]
+    eta = [0.2 * k for k in range(25)]
     phi = [0.5 * (3.2 - e) ** 0.4 if e < 3.2 else 0.01 for e in eta]
-    fit = fit_power_law(eta, phi, floor=0.05)
+    chi = [10.0 if abs(e - 3.2) < 1e-9 else 1.0 for e in eta]  # the peak at eta_c
+    fit = fit_power_law(eta, phi, chi)
     assert fit is not None
-    assert fit["eta_c"] == pytest.approx(3.2, abs=0.01)
-    assert fit["beta"] == pytest.approx(0.4, abs=0.01)
-    assert fit_power_law([1.0, 2.0], [0.5, 0.4], floor=0.05) is None
+    assert fit["eta_c"] == pytest.approx(3.2, abs=1e-12)
+    assert fit["beta"] == pytest.approx(0.4, abs=1e-9)
+    assert fit["points"] == 8  # 1.6 <= eta < 3.2
+    assert fit_power_law([1.0, 2.0], [0.5, 0.4], [1.0, 2.0]) is None
 
 
 def test_report_gathers_everything(results):

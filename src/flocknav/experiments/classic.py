@@ -7,7 +7,8 @@ Not the paper's experiments: they check flocknav's Vicsek variants
   r = 1. Panel a: phi(eta) at rho = 4 for N = 40, 100, 400 and 4,000; panel
   b: phi(rho) at eta = 2 for N = 400. The critical noise eta_c and the
   exponent beta of phi ~ (eta_c - eta)^beta are fitted for the largest N
-  (:func:`fit_power_law`); the 1995 abstract quotes beta ~ 0.45.
+  (:func:`fit_power_law`: eta_c at the susceptibility's peak, beta by least
+  squares in log-log); the 1995 abstract quotes beta ~ 0.45.
 * ``chate2004``: vectorial noise, rho = 2, v0 = 0.5, r = 1, self-inclusion:
   phi(eta) and the Binder cumulant G across the transition for three sizes.
   A dip of G below its disordered value 1/3 near the transition marks the
@@ -19,13 +20,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flocknav.experiments.common import Outcome, Settings
 from flocknav.order import OrderPoint, run_curve
 from flocknav.params import AlignmentParams
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 BETA_1995 = 0.45  # Vicsek et al. 1995, abstract
 
@@ -50,7 +54,8 @@ def _curve(points: list[AlignmentParams], run: dict[str, int], trials: int,
                      progress=progress)  # fmt: skip
 
 
-def _rows(curve: Sequence[OrderPoint], **labels: Any) -> list[dict[str, Any]]:
+def _rows(curve: Sequence[OrderPoint], **labels: Any) -> list[pd.DataFrame]:
+    """Each point's per-trial rows, with ``labels`` as extra columns."""
     rows = []
     for point in curve:
         frame = point.to_frame()
@@ -61,35 +66,30 @@ def _rows(curve: Sequence[OrderPoint], **labels: Any) -> list[dict[str, Any]]:
 
 
 def fit_power_law(
-    eta: Sequence[float], phi: Sequence[float], floor: float
+    eta: Sequence[float], phi: Sequence[float], chi: Sequence[float], span: float = 0.5
 ) -> dict[str, float] | None:
-    """Fit phi = A (eta_c - eta)^beta to the ordered side of a curve.
+    """Fit phi = A (eta_c - eta)^beta on the ordered side of a curve.
 
-    Method: the points with phi > ``floor`` (above the finite-size level of a
-    disordered flock, ~1/sqrt(N)) and phi < 0.95 (away from saturation) are
-    used; for every eta_c on a grid of 2,000 values from just above the
-    largest such eta to twice it, log phi is fitted linearly in log(eta_c -
-    eta) by least squares, and the eta_c with the smallest residual wins.
-    Returns eta_c, beta, the points used and the rms residual, or None with
-    fewer than 3 points.
+    Method: eta_c is the noise of the largest susceptibility chi (the usual
+    finite-size estimate of the critical point); beta is the least-squares
+    slope of log phi against log(eta_c - eta) over the points with
+    0 < (eta_c - eta) / eta_c <= ``span`` and phi < 0.95 (away from
+    saturation). Returns eta_c, beta, the points used and the rms residual
+    of the fit, or None with fewer than 3 such points.
     """
     x = np.asarray(eta, dtype=float)
     y = np.asarray(phi, dtype=float)
-    keep = (y > floor) & (y < 0.95) & (x > 0)
-    x, y = x[keep], y[keep]
-    if x.size < 3:
+    eta_c = float(x[int(np.argmax(np.asarray(chi, dtype=float)))])
+    reduced = (eta_c - x) / eta_c if eta_c > 0 else np.zeros_like(x)
+    keep = (reduced > 0) & (reduced <= span) & (y < 0.95) & (y > 0)
+    if keep.sum() < 3:
         return None
-    best: dict[str, float] | None = None
-    top = x.max()
-    for eta_c in np.linspace(top * 1.0005, 2.0 * top, 2000):
-        lx = np.log(eta_c - x)
-        ly = np.log(y)
-        beta, intercept = np.polyfit(lx, ly, 1)
-        rms = float(np.sqrt(np.mean((ly - (beta * lx + intercept)) ** 2)))
-        if best is None or rms < best["rms"]:
-            best = {"eta_c": float(eta_c), "beta": float(beta), "rms": rms,
-                    "points": float(x.size)}  # fmt: skip
-    return best
+    lx = np.log(eta_c - x[keep])
+    ly = np.log(y[keep])
+    beta, intercept = np.polyfit(lx, ly, 1)
+    rms = float(np.sqrt(np.mean((ly - (beta * lx + intercept)) ** 2)))
+    return {"eta_c": eta_c, "beta": float(beta), "rms": rms, "points": float(keep.sum()),
+            "span": span}  # fmt: skip
 
 
 def run_vicsek1995(settings: Settings) -> Outcome:
@@ -113,12 +113,12 @@ def run_vicsek1995(settings: Settings) -> Outcome:
         phi = [p.phi_mean for p in curve]
         sem = [p.phi_sem or 0.0 for p in curve]
         ax_a.errorbar(noises, phi, yerr=sem, marker="o", ms=3, capsize=2, label=f"N = {n}")
-        panel_a[str(n)] = [{"noise": e, "phi": f, "phi_sem": s}
-                           for e, f, s in zip(noises, phi, sem, strict=True)]  # fmt: skip
+        panel_a[str(n)] = [{"noise": p.params.noise, "phi": p.phi_mean, "phi_sem": p.phi_sem,
+                            "susceptibility": p.susceptibility} for p in curve]  # fmt: skip
         rows += _rows(curve, panel="a")
     largest = sizes[-1]
-    fit = fit_power_law(noises, [r["phi"] for r in panel_a[str(largest)]],
-                        floor=2.0 / math.sqrt(largest))  # fmt: skip
+    top = panel_a[str(largest)]
+    fit = fit_power_law(noises, [r["phi"] for r in top], [r["susceptibility"] for r in top])
     n_b = 100 if quick else 400
     points = [_vem(agents=n_b, box=_box(n_b, rho), noise=2.0) for rho in densities]
     curve_b = _curve(points, run, trials, settings)

@@ -100,12 +100,13 @@ def _highlights(name: str, s: Any) -> list[str]:
             return ["Too few ordered points for the power-law fit."]
         return [
             f"Fit of phi ~ (eta_c - eta)^beta for N = {fit['agents']}: eta_c = "
-            f"{fit['eta_c']:.2f}, beta = {fit['beta']:.2f} ({fit['points']:.0f} points; method "
-            "in flocknav.experiments.classic.fit_power_law); the 1995 abstract quotes beta ~ "
+            f"{fit['eta_c']:.2f} (the susceptibility's peak), beta = {fit['beta']:.2f} "
+            f"(least squares in log-log over {fit['points']:.0f} points within "
+            f"{100 * fit['span']:.0f} % of eta_c below it); the 1995 abstract quotes beta ~ "
             f"{s['beta_published']}.",
             "A finite flock and a finite run round the curve off near eta_c, and the fitted beta "
-            "depends on the fitted range; the published value came from larger flocks "
-            "(N up to 10,000) and its own fit, so agreement within ~0.1 is what to expect.",
+            "depends on the noise grid and the fitted range; the published value came from the "
+            "paper's own sizes, runs and fit, so the two agree only as well as those do.",
         ]
     if name == "chate2004":
         lines = [
