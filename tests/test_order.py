@@ -20,6 +20,8 @@ def test_a_constant_phi_has_no_susceptibility_and_binder_two_thirds():
     assert out["phi_mean"] == pytest.approx(0.7, abs=1e-15)
     assert out["phi_sem"] == pytest.approx(0.0, abs=1e-15)
     assert out["susceptibility"] == pytest.approx(0.0, abs=1e-12)
+    for phi in np.linspace(0.0, 1.0, 200):  # never negative from rounding
+        assert observables(np.stack([moments(np.full(7, phi))]), agents=10)["susceptibility"] >= 0
     assert out["binder"] == pytest.approx(2.0 / 3.0, abs=1e-12)
 
 
@@ -61,14 +63,17 @@ def test_a_trials_samples_are_its_recorded_polarisation_after_the_transient():
 def test_order_points_share_their_trial_streams_and_count_progress():
     params = fn.AlignmentParams(agents=30, box=3.0, include_self=True, **VEM)
     points = grid_points(params, [0.5, 2.0], [3.0, 5.0])
-    assert [(p.noise, p.box) for p in points] == [
-        (0.5, fn.box_for_density(30, 3.0)), (2.0, fn.box_for_density(30, 3.0)),
-        (0.5, fn.box_for_density(30, 5.0)), (2.0, fn.box_for_density(30, 5.0)),
+    assert [(p.noise, p.density) for p in points] == [
+        (0.5, pytest.approx(3.0)), (2.0, pytest.approx(3.0)),
+        (0.5, pytest.approx(5.0)), (2.0, pytest.approx(5.0)),
     ]  # fmt: skip
     seen: list[int] = []
+    finished: list[float] = []
     curve = run_curve(points, transient=5, steps=10, trials=2, seed=4, workers=1,
-                      progress=seen.append)  # fmt: skip
+                      progress=seen.append,
+                      done=lambda p: finished.append(p.params.noise))  # fmt: skip
     assert seen == list(range(1, 9))
+    assert finished == [0.5, 2.0, 0.5, 2.0]  # each point handed over as it finished
     again = run_order(points[1], transient=5, steps=10, trials=2, seed=4)
     np.testing.assert_array_equal(curve[1].moments, again.moments)
     rows = curve[0].to_frame()
@@ -99,9 +104,31 @@ def test_bad_steady_state_runs_are_refused(kwargs, message):
         run_order(fn.AlignmentParams(agents=5, box=2.0), **kwargs)
 
 
+def test_curves_take_any_sequence_of_noises():
+    params = fn.AlignmentParams(agents=30, box=3.0, **VEM)
+    for noises in ((x for x in [1.0, 2.0]), np.array([1.0, 2.0]), (1, 2.0)):
+        assert [p.noise for p in grid_points(params, noises, None)] == [1.0, 2.0]
+
+
 def test_bad_curves_are_refused():
     with pytest.raises(ValueError, match=r"^noise: got no values"):
         grid_points(fn.AlignmentParams(), [], None)
+    with pytest.raises(ValueError, match=r"^noise: got 1 more than once"):
+        grid_points(fn.AlignmentParams(), [1.0, 2.0, 1.0], None)
+    with pytest.raises(ValueError, match=r"^noise: got 3.0, must be a list of numbers"):
+        grid_points(fn.AlignmentParams(), 3.0, None)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^points: got none"):
+        run_curve([])
+    with pytest.raises(ValueError, match=r"^params: got None, must be an AlignmentParams"):
+        run_order(None)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^agents: got 0"):
+        observables(np.array([[0.5, 0.25, 0.1]]), agents=0)
+    with pytest.raises(ValueError, match=r"^phi: got a value that is not finite"):
+        moments(np.array([0.5, np.nan]))
+    with pytest.raises(ValueError, match=r"^steps: got transient 9000000000000000000 \+ steps"):
+        run_order(fn.AlignmentParams(agents=5, box=2.0), transient=9 * 10**18, steps=9 * 10**18)
+    with pytest.raises(ValueError, match=r"^memory: --transient 100000000000 \+ --steps 5"):
+        run_order(fn.AlignmentParams(agents=5, box=2.0), transient=10**11, steps=5, trials=1)
     with pytest.raises(ValueError, match=r"^noise: got -1"):
         grid_points(fn.AlignmentParams(), [0.5, -1.0], None)
     with pytest.raises(ValueError, match=r"^density: got 0"):

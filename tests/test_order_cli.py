@@ -40,8 +40,7 @@ def test_order_json_gives_one_point_per_noise_and_density(tmp_path):
     ]
     assert all(set(p) == POINT_KEYS for p in points)
     # The same numbers as the API: VEM (the command's default model) at that point.
-    params = fn.AlignmentParams.for_model("vem", agents=30, box=fn.box_for_density(30, 4.0),
-                                          noise=2.0)  # fmt: skip
+    params = fn.AlignmentParams.for_model("vem", agents=30, box=(30 / 4.0) ** 0.5, noise=2.0)
     api = run_order(params, transient=20, steps=30, trials=2, seed=0).summary()
     assert points[3]["phi_mean"] == pytest.approx(api["phi_mean"], abs=1e-15)
     assert points[3]["binder"] == pytest.approx(api["binder"], abs=1e-15)
@@ -65,6 +64,10 @@ def test_order_text_and_plot(tmp_path):
     [
         (["--noise", "1,x"], "error: noise: got '1,x', must be numbers separated by commas"),
         (["--noise", ","], "error: noise: got ',', must be at least one number"),
+        (["--noise", "1,,2"], "error: noise: got '1,,2', must be numbers separated by commas"),
+        (["--noise", "1_0"], "error: noise: got '1_0', must be numbers separated by commas"),
+        (["--noise", "1,2,1"], "error: noise: got 1 more than once; each value must be new"),
+        (["--transient", str(10**12)], "error: memory: --transient 1000000000000 + --steps 30"),
         (["--noise", "-1"], "error: noise: got -1.0, must be"),
         (["--density", "0"], "error: density: got 0.0, must be"),
         (["--box", "3", "--density", "2"], "error: density: give either box or density"),

@@ -342,6 +342,14 @@ def test_the_page_loads_with_no_errors_and_a_legend(opened, align_nc, align_traj
     assert view.counter() == "step 0 \u00b7 frame 1 / 101"
 
 
+@pytest.mark.parametrize("title", ["<!--<script>x", "a </script><script>alert(1)</script> & b"])
+def test_a_title_that_looks_like_markup_neither_breaks_nor_injects(opened, align_nc, title):
+    view = opened(align_nc, title=title)
+    assert view.page.title() == title
+    assert view.js("window.flocknav.frames") == 101  # the player ran: the data block is intact
+    assert view.counter() == "step 0 \u00b7 frame 1 / 101"
+
+
 def test_the_step_counter_advances_while_playing_and_stops_on_pause(opened, align_nc):
     view = opened(align_nc)
     view.page.select_option("#speed", "60")

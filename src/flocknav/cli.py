@@ -22,7 +22,7 @@ from typer.core import TyperGroup
 
 from flocknav import options as option_table
 from flocknav.files import atomic
-from flocknav.params import AlignmentParams, RunParams, box_for_density, check_int
+from flocknav.params import AlignmentParams, RunParams, check_int, check_real
 from flocknav.resources import cap_workers
 from flocknav.setups import BATCH_KEYS, KEYS, build
 
@@ -416,13 +416,15 @@ align = app.command("align")(_command("align", _align))
 
 def _floats(option: str, text: str) -> list[float]:
     """A comma-separated list of numbers (``0,0.5,1``), refused in one line if it is not one."""
+    parts = [v.strip() for v in text.split(",")]
+    if not any(parts):
+        raise ValueError(f"{option}: got {text!r}, must be at least one number")
     try:
-        values = [float(v) for v in text.split(",") if v.strip()]
+        if any(not v or "_" in v for v in parts):
+            raise ValueError
+        return [float(v) for v in parts]
     except ValueError:
         raise ValueError(f"{option}: got {text!r}, must be numbers separated by commas") from None
-    if not values:
-        raise ValueError(f"{option}: got {text!r}, must be at least one number")
-    return values
 
 
 def _order(options: dict[str, Any]) -> None:
@@ -432,7 +434,7 @@ def _order(options: dict[str, Any]) -> None:
     runs --trials trials from the paper's initial condition, discards
     --transient steps and averages phi over the next --steps steps.
     """
-    from flocknav.order import check_order_run, grid_points, run_curve
+    from flocknav.order import check_order_memory, check_order_run, grid_points, run_curve
 
     table = option_table.for_command("order")
     given = {o.name: options[o.name] for o in table if o.role != option_table.OUTPUT}
@@ -461,19 +463,25 @@ def _order(options: dict[str, Any]) -> None:
             check_int("workers", batch["workers"], minimum=1)
         model = values.pop("model")
         box = values.pop("box")
-        if box is None:
-            box = box_for_density(values.get("agents", 201), densities[0])
+        for density in densities:
+            check_real("density", density, gt=0.0)
+        if box is None:  # (each point's box is set from its density below)
+            box = math.sqrt(values.get("agents", AlignmentParams().agents) / densities[0])
         base = AlignmentParams.for_model(model, **values, box=box)
         points = grid_points(base, noises, None if given["box"] is not None else densities)
-        from flocknav.simulate import check_trials_memory
-
-        check_trials_memory(base, RunParams(threshold=None, max_steps=sum(run.values())), 1,
-                            batch["workers"])  # fmt: skip
+        check_order_memory(base, run["transient"], run["steps"], batch["workers"], batch["trials"])
     except ValueError as exc:
         raise _fail(str(exc)) from None
     _compile_notice("align")
+    finished: list[Any] = []
+
+    def keep(point: Any) -> None:  # every finished point is in --out at once
+        finished.append(point)
+        if out is not None:
+            write_table(_order_rows(finished), out)
+
     with _progress(len(points) * batch["trials"], "order", quiet) as progress:
-        curve = run_curve(points, **run, **batch, progress=progress)
+        curve = run_curve(points, **run, **batch, progress=progress, done=keep)
     rows = [point.summary() for point in curve]
     seconds = sum(point.seconds for point in curve)
     points_json = [{k: _json_number(v) for k, v in row.items()} for row in rows]
@@ -503,19 +511,20 @@ def _order(options: dict[str, Any]) -> None:
 
         save_figure(order_curve(rows), plot)
         lines.append(f"  figure           {plot}")
-    frame = None
-    if out is not None:
-        import pandas as pd
-
-        frame = pd.concat(
-            [p.to_frame().assign(point=k) for k, p in enumerate(curve)], ignore_index=True
-        )
     if as_json:
-        if frame is not None:
-            write_table(frame, out)
         typer.echo(json.dumps(summary))
         return
-    _emit(summary, frame, out, False, lambda: "\n".join(lines))
+    typer.echo("\n".join(lines))
+    if out is not None:
+        typer.echo(f"  trials written   {out}")
+
+
+def _order_rows(curve: list[Any]) -> Any:
+    """One row per trial and point of a curve (``point`` numbers them in order)."""
+    import pandas as pd
+
+    return pd.concat([p.to_frame().assign(point=k) for k, p in enumerate(curve)],
+                     ignore_index=True)  # fmt: skip
 
 
 order = app.command("order")(_command("order", _order))

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from flocknav.params import AlignmentParams, RunParams, box_for_density, check_int, check_real
+from flocknav.params import MAX_INT, AlignmentParams, RunParams, check_int, check_real
 from flocknav.simulate import advance, map_trials, trial_seed
 from flocknav.state import paper_initial_state
 
@@ -42,6 +42,8 @@ def moments(phi: np.ndarray) -> np.ndarray:
     phi = np.asarray(phi, dtype=float)
     if phi.size == 0:
         raise ValueError("phi: got no samples, need >= 1")
+    if not np.isfinite(phi).all():
+        raise ValueError("phi: got a value that is not finite, need finite samples")
     return np.array([phi.mean(), (phi**2).mean(), (phi**4).mean()])
 
 
@@ -57,6 +59,7 @@ def observables(trial_moments: np.ndarray, agents: int) -> dict[str, float | Non
     m = np.asarray(trial_moments, dtype=float)
     if m.ndim != 2 or m.shape[1] != 3 or m.shape[0] == 0:
         raise ValueError(f"trial_moments: got shape {m.shape}, must be (trials >= 1, 3)")
+    check_int("agents", agents, minimum=1)
     phi, phi2, phi4 = m.mean(axis=0)
     sem = float(m[:, 0].std(ddof=1) / math.sqrt(len(m))) if len(m) > 1 else None
     # A flock that never moves off phi = 0 has <phi^2> = 0: its cumulant is
@@ -65,7 +68,8 @@ def observables(trial_moments: np.ndarray, agents: int) -> dict[str, float | Non
     return {
         "phi_mean": float(phi),
         "phi_sem": sem,
-        "susceptibility": float(agents * (phi2 - phi * phi)),
+        # (Clamped at 0: a constant phi's rounding can make the variance -1e-17.)
+        "susceptibility": float(agents * max(phi2 - phi * phi, 0.0)),
         "binder": binder,
     }
 
@@ -130,6 +134,8 @@ class OrderPoint:
             {
                 "trial": np.arange(len(self.moments)),
                 "seed": self.seed,
+                "model": self.params.model,
+                "density": self.params.density,
                 "phi": self.moments[:, 0],
                 "phi2": self.moments[:, 1],
                 "phi4": self.moments[:, 2],
@@ -146,9 +152,34 @@ class OrderPoint:
 
 
 def check_order_run(transient: int, steps: int, every: int) -> None:
+    """Refuse a steady-state run that is not one (in one line)."""
     check_int("transient", transient, minimum=0)
     check_int("steps", steps, minimum=1)
     check_int("every", every, minimum=1)
+    if transient + steps > MAX_INT:
+        raise ValueError(
+            f"steps: got transient {transient} + steps {steps}, must add up to <= {MAX_INT}"
+        )
+
+
+def check_order_memory(
+    params: AlignmentParams, transient: int, steps: int, workers: int | None, trials: int = 1
+) -> None:
+    """Refuse, in one line, a steady-state run that cannot fit in the memory available.
+
+    Each running trial keeps phi of every step (8 bytes a step) besides its state.
+    """
+    import os
+
+    from flocknav.resources import check_memory
+    from flocknav.simulate import check_trials_memory
+
+    check_trials_memory(params, RunParams(threshold=None, max_steps=transient + steps), 1, workers)
+    running = min((os.cpu_count() or 1) if workers is None else workers, trials)
+    check_memory(
+        f"--transient {transient} + --steps {steps} on {running} worker(s)",
+        8.0 * (transient + steps + 1) * running,
+    )
 
 
 def trial_moments(
@@ -174,12 +205,12 @@ def run_order(
     progress: Callable[[int], None] | None = None,
 ) -> OrderPoint:
     """The steady state of ``params`` over ``trials`` trials (see the module docstring)."""
+    if not isinstance(params, AlignmentParams):
+        raise ValueError(f"params: got {params!r}, must be an AlignmentParams")
     check_order_run(transient, steps, every)
     check_int("trials", trials, minimum=1)
     check_int("seed", seed, minimum=0)
-    from flocknav.simulate import check_trials_memory
-
-    check_trials_memory(params, RunParams(threshold=None, max_steps=transient + steps), 1, workers)
+    check_order_memory(params, transient, steps, workers, trials)
     begin = time.perf_counter()
     rows = map_trials(
         lambda i: trial_moments(params, transient, steps, every, seed, i),
@@ -192,15 +223,36 @@ def run_order(
 def grid_points(
     params: AlignmentParams, noises: Sequence[float], densities: Sequence[float] | None
 ) -> list[AlignmentParams]:
-    """The parameter sets of a curve: every noise (and density: the box for N at it) in turn."""
-    if not noises:
-        raise ValueError("noise: got no values, need >= 1")
-    for eta in noises:
-        check_real("noise", eta, ge=0.0)
-    boxes = (
-        [params.box] if not densities else [box_for_density(params.agents, d) for d in densities]
-    )
-    return [replace(params, noise=float(eta), box=box) for box in boxes for eta in noises]
+    """The parameter sets of a curve: every noise (and density: the box for N at it) in turn.
+
+    Without densities every point keeps ``params.box``; with them, the box is
+    sqrt(N / density) exactly (not rounded), so a point's density is the one
+    asked for.
+    """
+    etas = _values("noise", noises)
+    boxes = [params.box]
+    if densities is not None:
+        boxes = []
+        for density in _values("density", densities):
+            check_real("density", density, gt=0.0)
+            boxes.append(math.sqrt(params.agents / density))
+    return [replace(params, noise=eta, box=box) for box in boxes for eta in etas]
+
+
+def _values(name: str, values: Any) -> list[float]:
+    """Distinct real numbers >= 0 from a sequence, an iterator or an array, refused in one line."""
+    try:
+        out = [float(v) for v in np.atleast_1d(np.asarray(list(values), dtype=float))]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: got {values!r}, must be a list of numbers") from None
+    if not out:
+        raise ValueError(f"{name}: got no values, need >= 1")
+    for v in out:
+        check_real(name, v, ge=0.0)
+    repeated = sorted({v for v in out if out.count(v) > 1})
+    if repeated:
+        raise ValueError(f"{name}: got {repeated[0]:g} more than once; each value must be new")
+    return out
 
 
 def run_curve(
@@ -213,11 +265,17 @@ def run_curve(
     seed: int = 0,
     workers: int | None = None,
     progress: Callable[[int], None] | None = None,
+    done: Callable[[OrderPoint], None] | None = None,
 ) -> list[OrderPoint]:
     """:func:`run_order` of every point, with the same trial streams (common random numbers).
 
-    ``progress(done)`` counts trials over the whole curve.
+    ``progress(done)`` counts trials over the whole curve; ``done(point)``,
+    if given, receives each point as soon as it is finished (so that a caller
+    can keep it, whatever happens to the rest of the curve).
     """
+    points = list(points)
+    if not points:
+        raise ValueError("points: got none, need >= 1")
     out: list[OrderPoint] = []
     for k, point in enumerate(points):
         offset = k * trials
@@ -226,6 +284,9 @@ def run_curve(
             if progress:
                 progress(offset + done)
 
-        out.append(run_order(point, transient=transient, steps=steps, every=every,
-                             trials=trials, seed=seed, workers=workers, progress=tick))  # fmt: skip
+        result = run_order(point, transient=transient, steps=steps, every=every,
+                           trials=trials, seed=seed, workers=workers, progress=tick)  # fmt: skip
+        out.append(result)
+        if done is not None:
+            done(result)
     return out

@@ -255,17 +255,24 @@ def figure(traj: Trajectory, trial: int = 0) -> Figure:
 def order_curve(points: Sequence[dict[str, Any]]) -> Figure:
     """phi against eta with its standard error, and chi and G beside it, one line per density.
 
+    With one noise and several densities, the curves are against the density.
+
     ``points`` are :meth:`flocknav.order.OrderPoint.summary` dicts (noise,
     density, phi_mean, phi_sem, susceptibility, binder).
     """
     import matplotlib.pyplot as plt
 
     fig, (ax_phi, ax_chi, ax_g) = plt.subplots(1, 3, figsize=(13, 4))
-    for density in sorted({p["density"] for p in points}):
-        row = sorted((p for p in points if p["density"] == density), key=lambda p: p["noise"])
-        eta = [p["noise"] for p in row]
+    # One noise and several densities: a curve against the density instead.
+    by_density = len({p["noise"] for p in points}) == 1 and len({p["density"] for p in points}) > 1
+    x_key, line_key, line_name = (
+        ("density", "noise", "eta") if by_density else ("noise", "density", "rho")
+    )
+    for value in sorted({p[line_key] for p in points}):
+        row = sorted((p for p in points if p[line_key] == value), key=lambda p: p[x_key])
+        eta = [p[x_key] for p in row]
         sem = [p["phi_sem"] if p["phi_sem"] is not None else 0.0 for p in row]
-        label = f"rho = {density:.3g}"
+        label = f"{line_name} = {value:.3g}"
         ax_phi.errorbar(eta, [p["phi_mean"] for p in row], yerr=sem, marker="o", ms=3,
                         capsize=2, label=label)  # fmt: skip
         ax_chi.plot(eta, [p["susceptibility"] for p in row], marker="o", ms=3, label=label)
@@ -275,7 +282,7 @@ def order_curve(points: Sequence[dict[str, Any]]) -> Figure:
     ax_chi.set_ylabel(r"susceptibility $\chi = N(\langle\phi^2\rangle - \langle\phi\rangle^2)$")
     ax_g.set_ylabel(r"Binder cumulant $G = 1 - \langle\phi^4\rangle / 3\langle\phi^2\rangle^2$")
     for ax in (ax_phi, ax_chi, ax_g):
-        ax.set_xlabel(r"noise $\eta$")
+        ax.set_xlabel(r"density $\rho$" if by_density else r"noise $\eta$")
         ax.legend(fontsize="small")
     fig.suptitle(f"steady state, N = {points[0]['agents']}")
     fig.tight_layout()

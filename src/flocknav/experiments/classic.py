@@ -50,7 +50,8 @@ def _curve(points: list[AlignmentParams], run: dict[str, int], trials: int,
         if settings.progress:
             settings.progress(done, total)
 
-    return run_curve(points, **run, trials=trials, seed=settings.seed, workers=settings.workers,
+    return run_curve(points, transient=run["transient"], steps=run["steps"], every=run["every"],
+                     trials=trials, seed=settings.seed, workers=settings.workers,
                      progress=progress)  # fmt: skip
 
 

@@ -83,7 +83,7 @@ class PageTooLargeError(ValueError):
 
         head = (
             f"max_size: the page of trial {self.options.trial} would be "
-            f"{self.size / MEGABYTE:.1f} MB ({self.frames} frames x {self.drones} drones), "
+            f"{self.size / MEGABYTE:.3g} MB ({self.frames} frames x {self.drones} drones), "
             f"over the limit of {self.options.max_size:g} MB"
         )
         if self.fit < 1:
@@ -111,7 +111,7 @@ def check_run_page(frames: int, drones: int, every_option: str, max_size: float 
     size = page_size(frames, drones, 2, len(b"".join(_shell(""))) + 4096)
     if size > max_size * MEGABYTE:
         raise ValueError(
-            f"view: the page of trial 0 could be up to {size / MEGABYTE:.1f} MB ({frames} "
+            f"view: the page of trial 0 could be up to {size / MEGABYTE:.3g} MB ({frames} "
             f"snapshots x {drones} drones), over the limit of {max_size:g} MB; raise "
             f"{every_option} or lower --max-steps, or --record FILE.nc and then flocknav view "
             "with --every or --max-frames"
@@ -294,10 +294,11 @@ def _meta(
 
 
 def _meta_text(meta: dict[str, Any]) -> str:
-    # "</" would end the script block early; JSON allows "<\/" for it.
-    return json.dumps(meta, ensure_ascii=True, separators=(",", ":"), allow_nan=False).replace(
-        "</", "<\\/"
-    )
+    # Inside a script block, "</script" ends it and "<!--" changes how it is
+    # parsed: "<", ">" and "&" (only ever inside JSON strings) become \u
+    # escapes, which JSON reads back as the same characters.
+    text = json.dumps(meta, ensure_ascii=True, separators=(",", ":"), allow_nan=False)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
 def _asset(name: str) -> str:
