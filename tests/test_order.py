@@ -133,3 +133,29 @@ def test_bad_curves_are_refused():
         grid_points(fn.AlignmentParams(), [0.5, -1.0], None)
     with pytest.raises(ValueError, match=r"^density: got 0"):
         grid_points(fn.AlignmentParams(), [0.5], [0.0])
+
+
+def test_a_sweep_of_kind_order_gives_the_same_points(tmp_path):
+    from flocknav.order import summarise_table
+    from flocknav.sweeps import SweepSpec, read_results, sweep
+
+    spec = SweepSpec("order", {"agents": 30, "include_self": True, "transient": 20, "steps": 30,
+                               "every": 3}, grid={"noise": [0.5, 3.0], "density": [2.0, 4.0]},
+                     trials=2, chunk=3)  # fmt: skip
+    sweep(spec, tmp_path / "sweep", workers=1)
+    rows = read_results(tmp_path / "sweep")
+    assert len(rows) == 8 and set(rows["status"]) == {"ok"} and set(rows["model"]) == {"vem"}
+    points = summarise_table(rows)
+    assert [(p["density"], p["noise"]) for p in points] == [
+        (pytest.approx(2.0), 0.5), (pytest.approx(2.0), 3.0),
+        (pytest.approx(4.0), 0.5), (pytest.approx(4.0), 3.0),
+    ]  # fmt: skip
+    params = fn.AlignmentParams.for_model("vem", agents=30, include_self=True,
+                                          box=math.sqrt(30 / 4.0), noise=3.0)  # fmt: skip
+    direct = run_order(params, transient=20, steps=30, every=3, trials=2).summary()
+    for key in ("phi_mean", "phi_sem", "susceptibility", "binder"):
+        assert points[3][key] == pytest.approx(direct[key], abs=1e-15)
+    with pytest.raises(ValueError, match=r"^fixed: unknown key 'max_steps' for order"):
+        SweepSpec("order", {"max_steps": 5})
+    with pytest.raises(ValueError, match=r"^steps: got 0"):
+        SweepSpec("order", {"steps": 0})

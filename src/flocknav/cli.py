@@ -472,7 +472,7 @@ def _order(options: dict[str, Any]) -> None:
         check_order_memory(base, run["transient"], run["steps"], batch["workers"], batch["trials"])
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    _compile_notice("align")
+    _compile_notice("order")
     finished: list[Any] = []
 
     def keep(point: Any) -> None:  # every finished point is in --out at once
@@ -540,7 +540,7 @@ def _compile_notice(command: str, kinds: tuple[str, ...] = ()) -> None:
     from flocknav.kernels.engine import run
     from flocknav.kernels.neighbours import neighbour_lists
 
-    flights = any(kind != "align" for kind in kinds or (command,))
+    flights = any(kind not in ("align", "order") for kind in kinds or (command,))
     if uncached(run, *((neighbour_lists,) if flights else ())):
         typer.echo(
             f"flocknav {command}: compiling the kernels (once; about 20 s, cached for later runs)",

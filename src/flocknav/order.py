@@ -290,3 +290,25 @@ def run_curve(
         if done is not None:
             done(result)
     return out
+
+
+def summarise_table(rows: pd.DataFrame) -> list[dict[str, Any]]:
+    """Each point's observables from a table of trial rows (a sweep of kind ``order``, or
+    ``flocknav order --out``): one dict per ``point``, with its noise, density, agents,
+    box, phi_mean, phi_sem, susceptibility and binder. Failed rows are left out.
+    """
+    if "status" in rows:
+        rows = rows[rows["status"] == "ok"]
+    out = []
+    for point, group in rows.groupby("point", sort=True):
+        first = group.iloc[0]
+        agents = int(first["agents"])
+        out.append({
+            "point": int(str(point)),
+            "noise": float(first["noise"]),
+            "density": agents / float(first["box"]) ** 2,
+            "agents": agents,
+            "box": float(first["box"]),
+            **observables(group[["phi", "phi2", "phi4"]].to_numpy(dtype=float), agents),
+        })  # fmt: skip
+    return out

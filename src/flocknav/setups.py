@@ -14,7 +14,9 @@ from typing import Any
 from flocknav import options
 from flocknav.params import AlignmentParams, RunParams, box_for_density, check_real
 
-KINDS = options.COMMANDS
+# The set-ups of config files and sweeps: the three commands, and the steady
+# states of flocknav order (one noise and one density a point).
+KINDS = (*options.COMMANDS, "order")
 
 # The flat keys come from the one table of options (flocknav.options).
 # Keys that say how much to run rather than what: not part of a set-up.
@@ -22,7 +24,11 @@ BATCH_KEYS: dict[str, type] = options.batch_keys()
 ALIGN_KEYS: dict[str, type] = options.keys("align")
 # The keys that navigate and avoid share.
 FLOCK_KEYS: dict[str, type] = options.shared_keys(options.FLIGHTS)
-KEYS: dict[str, dict[str, type]] = {kind: options.keys(kind) for kind in KINDS}
+KEYS: dict[str, dict[str, type]] = {kind: options.keys(kind) for kind in options.COMMANDS}
+# A sweep point of order has one noise and one density (the command takes lists).
+KEYS["order"] = {k: float if k in ("noise", "density") else t
+                 for k, t in options.keys("order").items()}  # fmt: skip
+_ORDER_RUN_KEYS = ("transient", "steps", "every")
 _RUN_KEYS = ("threshold", "patience", "max_steps")
 _SCENARIO_KEYS = ("max_steps", "safety", "laps", "t_dis")
 
@@ -41,7 +47,8 @@ def build(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
     """The set-up's objects.
 
     ``(AlignmentParams, RunParams)`` for align, ``(FlockingParams, Scenario)``
-    for navigate and avoid.
+    for navigate and avoid, and ``(AlignmentParams, run)`` for order, where
+    run holds its ``transient``, ``steps`` and ``every``.
     """
     if kind not in KINDS:
         raise ValueError(f"kind: got {kind!r}, must be one of {', '.join(KINDS)}")
@@ -49,7 +56,33 @@ def build(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
     values = dict(values)
     if kind == "align":
         return _align(values)
+    if kind == "order":
+        return _order(values)
     return _flight(kind, values)
+
+
+def _order(values: dict[str, Any]) -> tuple[AlignmentParams, dict[str, int]]:
+    """A steady-state point: the model (``vem`` by default) and its run.
+
+    The box is sqrt(N / density) unrounded when only the density is given.
+    """
+    import math
+
+    from flocknav.order import check_order_run
+
+    run = {k: values.pop(k, options.default("order", k)) for k in _ORDER_RUN_KEYS}
+    check_order_run(**run)
+    model = values.pop("model", options.default("order", "model"))
+    density = values.pop("density", None)
+    if "box" in values and density is not None:
+        raise ValueError("density: give either box or density, not both")
+    if "box" not in values:
+        density = float(options.default("order", "density")) if density is None else density
+        check_real("density", density, gt=0.0)
+        values["box"] = math.sqrt(
+            values.get("agents", options.default("order", "agents")) / density
+        )
+    return AlignmentParams.for_model(model, **values), run
 
 
 def _align(values: dict[str, Any]) -> tuple[AlignmentParams, RunParams]:

@@ -96,7 +96,10 @@ class SweepSpec:
     """What to sweep; validated when made (the points are built up front, see FULL_CHECK).
 
     Attributes:
-        kind: ``align``, ``navigate`` or ``avoid``.
+        kind: ``align``, ``navigate``, ``avoid`` or ``order`` (steady states:
+            one row per trial with its time averages of phi, phi^2, phi^4;
+            :func:`flocknav.order.summarise_table` gives each point's
+            observables).
         fixed: values shared by every point (flat option keys of the kind).
         grid: key -> list of values; the points are their cartesian product.
         points: explicit points (dicts), each combined with every grid point.
@@ -318,6 +321,8 @@ def _outcome_types(kind: str) -> list[tuple[str, str]]:
     from flocknav.navigation import FlightResult
     from flocknav.simulate import TrialResult
 
+    if kind == "order":  # a trial's time averages of phi, phi^2, phi^4
+        return [("phi", "float64"), ("phi2", "float64"), ("phi4", "float64")]
     result = TrialResult if kind == "align" else FlightResult
     types = {f.name: str(f.type) for f in fields(result)}
     return [(name, _ARROW[types[name]]) for name in result.OUTCOME]
@@ -325,7 +330,7 @@ def _outcome_types(kind: str) -> list[tuple[str, str]]:
 
 def _obstacles(kind: str) -> int:
     """How many obstacles the set-up's scenario has (``dis_k``, ``closest_approach_k``)."""
-    return 0 if kind == "align" else len(build(kind, {})[1].obstacles)
+    return 0 if kind in ("align", "order") else len(build(kind, {})[1].obstacles)
 
 
 def _models(kind: str) -> list[Any]:
@@ -333,18 +338,22 @@ def _models(kind: str) -> list[Any]:
     from flocknav.navigation import FlockingParams
     from flocknav.params import AlignmentParams, RunParams
 
+    if kind == "order":
+        return [AlignmentParams]
     return [AlignmentParams, RunParams] if kind == "align" else [FlockingParams]
 
 
 def _base_columns(kind: str) -> list[tuple[str, str]]:
     """Name and Arrow type of the columns every sweep of ``kind`` has, but status/error."""
     cols: list[tuple[str, str]] = [("point", "int64"), ("trial", "int64"), ("seed", "int64")]
-    if kind == "align":
+    if kind in ("align", "order"):
         cols.append(("model", "string"))
     cols += _outcome_types(kind)
     for k in range(_obstacles(kind)):
         cols += [(f"dis_{k}", "float64"), (f"closest_approach_{k}", "float64")]
     cols += [(f.name, _ARROW[str(f.type)]) for model in _models(kind) for f in fields(model)]
+    if kind == "order":
+        cols += [("transient", "int64"), ("steps", "int64"), ("every", "int64")]
     return cols
 
 
@@ -398,6 +407,8 @@ def run_chunk(spec: dict[str, Any], index: int) -> list[dict[str, Any]]:
             continue
         if s.kind == "align":
             row |= {"model": params.model, **asdict(params), **asdict(setup)}
+        elif s.kind == "order":
+            row |= {"model": params.model, **asdict(params), **setup}
         else:
             row |= asdict(params)
         try:
@@ -416,6 +427,11 @@ def _outcome(kind: str, params: Any, extra: Any, seed: int, trial: int) -> dict[
     if kind == "align":
         r = run_trial(params, extra, seed=seed, trial=trial)
         return r.outcome()
+    if kind == "order":
+        from flocknav.order import trial_moments
+
+        phi, phi2, phi4 = trial_moments(params, **extra, seed=seed, trial=trial)
+        return {"phi": float(phi), "phi2": float(phi2), "phi4": float(phi4)}
     f = run_flight(params, extra, seed=seed, trial=trial)
     out = f.outcome()
     for k in range(len(extra.obstacles)):
