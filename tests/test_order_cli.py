@@ -102,3 +102,21 @@ def test_the_physics_page_examples_run(tmp_path):
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "phi.png").stat().st_size > 10_000
     assert "noise model angular  (each drone counts itself)" in done.stdout
+
+
+def test_order_records_every_point_and_writes_its_page(tmp_path):
+    from flocknav.trajectory import Trajectory
+
+    record, view = tmp_path / "r.nc", tmp_path / "r.html"
+    result = invoke(*SMALL, "--noise", "1,3", "--record", str(record), "--view", str(view),
+                    "--record-every", "5")  # fmt: skip
+    assert result.exit_code == 0, result.output
+    for k, eta in enumerate((1.0, 3.0)):
+        traj = Trajectory.read(tmp_path / f"r-point{k}.nc")
+        assert traj.x.shape == (2, 10, 30)  # trials, steps 0, 5, ... 45 (< 20 + 30), drones
+        assert traj.config["params"]["noise"] == eta
+        assert (tmp_path / f"r-point{k}.html").stat().st_size > 10_000
+    assert not record.exists() and not view.exists()
+    one = tmp_path / "one.nc"
+    assert invoke(*SMALL, "--noise", "2", "--record", str(one)).exit_code == 0
+    assert Trajectory.read(one).x.shape[0] == 2

@@ -435,27 +435,30 @@ def _order(options: dict[str, Any]) -> None:
     --transient steps and averages phi over the next --steps steps.
     """
     from flocknav.order import check_order_memory, check_order_run, grid_points, run_curve
+    from flocknav.simulate import check_trials_memory
 
     table = option_table.for_command("order")
     given = {o.name: options[o.name] for o in table if o.role != option_table.OUTPUT}
     # The model's options as given (the model fills in the rest); the run's
     # and the batch's with their defaults.
-    own = ("model", "noise", "density", "transient", "steps", "every", "trials", "seed")
+    own = ("model", "noise", "density", "transient", "steps", "every", "trials", "seed",
+           "record_every")  # fmt: skip
     values = {k: v for k, v in given.items() if v is not None}
     values.update({k: option_table.default("order", k) for k in own if given[k] is None})
     values.setdefault("workers", None)
     values.setdefault("box", None)
     out, plot, as_json, quiet = (options[k] for k in ("out", "plot", "as_json", "quiet"))
+    record, view = options["record"], options["view"]
     try:
-        _check_out(out)
-        if plot is not None:
-            _check_figure("plot", plot)
+        _check_files(out, record, plot)
         noises = _floats("noise", str(values.pop("noise")))
         densities = _floats("density", str(values.pop("density")))
         if given["box"] is not None and given["density"] is not None:
             raise ValueError("density: give either box or density, not both")
         run = {k: values.pop(k) for k in ("transient", "steps", "every")}
         check_order_run(**run)
+        record_every = values.pop("record_every")
+        check_int("record_every", record_every, minimum=1)
         batch = {k: values.pop(k) for k in ("trials", "seed", "workers")}
         check_int("trials", batch["trials"], minimum=1)
         check_int("seed", batch["seed"], minimum=0)
@@ -470,6 +473,12 @@ def _order(options: dict[str, Any]) -> None:
         base = AlignmentParams.for_model(model, **values, box=box)
         points = grid_points(base, noises, None if given["box"] is not None else densities)
         check_order_memory(base, run["transient"], run["steps"], batch["workers"], batch["trials"])
+        # --record and --view rerun each point's trials recorded (the same streams).
+        recorded_run = RunParams(threshold=None, max_steps=run["transient"] + run["steps"] - 1,
+                                 record_every=record_every)  # fmt: skip
+        if record is not None or view is not None:
+            check_trials_memory(base, recorded_run, batch["trials"], batch["workers"])
+        _check_view(view, recorded_run.max_steps // record_every + 1, base.agents)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     _compile_notice("order")
@@ -503,6 +512,8 @@ def _order(options: dict[str, Any]) -> None:
             f"{row['binder']:7.4f}"
         )
     lines.append(f"  wall time        {seconds:.2f} s")
+    if record is not None or view is not None:
+        lines += _order_recordings(curve, recorded_run, batch, record, view)
     if plot is not None:
         import matplotlib
 
@@ -517,6 +528,31 @@ def _order(options: dict[str, Any]) -> None:
     typer.echo("\n".join(lines))
     if out is not None:
         typer.echo(f"  trials written   {out}")
+
+
+def _order_recordings(
+    curve: list[Any], run: RunParams, batch: dict[str, Any], record: Path | None,
+    view: Path | None,
+) -> list[str]:  # fmt: skip
+    """Each point's trials recorded (``--record``) and trial 0 as a page (``--view``).
+
+    With several points, point K's files are FILE-pointK.nc and FILE-pointK.html.
+    """
+    from flocknav.simulate import run_trials
+    from flocknav.trajectory import Trajectory
+
+    def named(path: Path | None, k: int) -> Path | None:
+        if path is None or len(curve) == 1:
+            return path
+        return path.with_name(f"{path.stem}-point{k}{path.suffix}")
+
+    lines = []
+    for k, point in enumerate(curve):
+        trials = run_trials(point.params, run, trials=batch["trials"], seed=batch["seed"],
+                            workers=batch["workers"])  # fmt: skip
+        lines += _write_files(named(record, k), None, Trajectory.from_trials(trials),
+                              lambda: None, named(view, k))  # fmt: skip
+    return lines
 
 
 def _order_rows(curve: list[Any]) -> Any:

@@ -253,7 +253,13 @@ OPTIONS: tuple[Option, ...] = (
            role=OUTPUT),
     Option("record", Path, "Record snapshots of every trial to FILE.nc (netCDF)", _ALL, "record",
            role=OUTPUT),
+    Option("record", Path, "Record snapshots of every trial to FILE.nc (one FILE-pointK.nc a "
+           "point when there are several)", _O, "record", role=OUTPUT),
+    Option("view", Path, "Write trial 0 as a browser page to FILE.html (one a point, named "
+           "like --record's)", _O, "view", role=OUTPUT),
     Option("record_every", int, "Snapshot period in steps for --record", _A,
+           "RunParams.record_every", _constant(10), role=BATCH),
+    Option("record_every", int, "Snapshot period in steps for --record and --view", _O,
            "RunParams.record_every", _constant(10), role=BATCH),
     Option("record_every", int, "Snapshot period in steps for --record", FLIGHTS,
            "run_flights(record_every)", _constant(1), role=BATCH),
