@@ -572,14 +572,16 @@ def _kill_all(pids: list[int]) -> None:
             os.kill(pid, signal.SIGKILL)
 
 
+# Long enough (60 trials of ~0.1 s that never converge) that a signal sent once
+# the first chunk is written always lands part-way: shorter ones raced to the end.
 STOPPABLE = """kind = "align"
 trials = 60
 chunk = 1
 [fixed]
-agents = 30
-box = 2.7
+agents = 60
+box = 3.8
 noise = 2.0
-max_steps = 5000
+max_steps = 20000
 """
 
 
