@@ -598,6 +598,7 @@ def test_a_stopped_sweep_leaves_no_workers_behind_and_resumes(tmp_path, stoppabl
     cfg, fresh = stoppable
     out = tmp_path / "stopped"
     cmd = [sys.executable, "-m", "flocknav", "sweep", str(cfg), "--out", str(out), "--workers", "2"]
+
     # (A shell that started these tests in the background ignores SIGINT, and the
     # child would inherit that: the sweep is given Python's default handling.)
     def default_sigint() -> None:
