@@ -286,7 +286,8 @@ def _write_files(
         from flocknav.viewer import write_view
 
         page = write_view(recorded, view, trial=int(recorded.trials[0]))
-        lines.append(f"  page             {view} ({page.frames} frames of trial {page.trial})")
+        frames = f"{page.frames} frame{'' if page.frames == 1 else 's'}"
+        lines.append(f"  page             {view} ({frames} of trial {page.trial})")
     if plot is not None:
         import matplotlib
 
@@ -836,7 +837,8 @@ def view_command(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     typer.echo(
-        f"flocknav view: {page.frames} frames of trial {page.trial} ({page.drones} drones, "
+        f"flocknav view: {page.frames} frame{'' if page.frames == 1 else 's'} of trial "
+        f"{page.trial} ({page.drones} drones, "
         f"{page.dims}D) -> {output} ({page.size / 1e6:.2f} MB)"
     )
 

@@ -9,6 +9,9 @@ from typing import Any
 from flocknav.experiments import table1
 from flocknav.files import atomic
 
+# The experiments beyond the paper (flocknav.experiments.classic).
+CLASSIC = ("vicsek1995", "chate2004")
+
 TITLES = {
     "table1": "Table 1 - model comparison (section 4.1)",
     "fig3": "Figure 3 - from disorder to alignment",
@@ -147,7 +150,8 @@ def _highlights(name: str, s: Any) -> list[str]:
 def write_report(out: Path, names: list[str], quick: bool) -> Path:
     """Gather the experiments found in ``out`` (in ``names`` order) into report.md."""
     lines = [
-        "# flocknav: the paper reproduced",
+        "# flocknav: "
+        + ("the paper reproduced" if set(names) - set(CLASSIC) else "the classic Vicsek results"),
         "",
         "Variant: "
         + ("quick (fewer trials, coarser grids: a smoke test, not a result)" if quick else "full")
