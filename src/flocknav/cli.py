@@ -22,7 +22,7 @@ from typer.core import TyperGroup
 
 from flocknav import options as option_table
 from flocknav.files import atomic
-from flocknav.params import AlignmentParams, RunParams, check_int, check_real
+from flocknav.params import AlignmentParams, RunParams, check_int
 from flocknav.resources import cap_workers
 from flocknav.setups import BATCH_KEYS, KEYS, build
 
@@ -435,7 +435,13 @@ def _order(options: dict[str, Any]) -> None:
     runs --trials trials from the paper's initial condition, discards
     --transient steps and averages phi over the next --steps steps.
     """
-    from flocknav.order import check_order_memory, check_order_run, grid_points, run_curve
+    from flocknav.order import (
+        box_at,
+        check_order_memory,
+        check_order_run,
+        grid_points,
+        run_curve,
+    )
     from flocknav.simulate import check_trials_memory
 
     table = option_table.for_command("order")
@@ -467,10 +473,8 @@ def _order(options: dict[str, Any]) -> None:
             check_int("workers", batch["workers"], minimum=1)
         model = values.pop("model")
         box = values.pop("box")
-        for density in densities:
-            check_real("density", density, gt=0.0)
         if box is None:  # (each point's box is set from its density below)
-            box = math.sqrt(values.get("agents", AlignmentParams().agents) / densities[0])
+            box = box_at(values.get("agents", AlignmentParams().agents), densities[0])
         base = AlignmentParams.for_model(model, **values, box=box)
         points = grid_points(base, noises, None if given["box"] is not None else densities)
         check_order_memory(base, run["transient"], run["steps"], batch["workers"], batch["trials"])
@@ -535,7 +539,8 @@ def _order_recordings(
     curve: list[Any], run: RunParams, batch: dict[str, Any], record: Path | None,
     view: Path | None,
 ) -> list[str]:  # fmt: skip
-    """Each point's trials recorded (``--record``) and trial 0 as a page (``--view``).
+    """Each point's trials recorded (``--record``) and trial 0 as a page (``--view``; with
+    ``--view`` alone only trial 0 is rerun).
 
     With several points, point K's files are FILE-pointK.nc and FILE-pointK.html.
     """
@@ -549,8 +554,8 @@ def _order_recordings(
 
     lines = []
     for k, point in enumerate(curve):
-        trials = run_trials(point.params, run, trials=batch["trials"], seed=batch["seed"],
-                            workers=batch["workers"])  # fmt: skip
+        trials = run_trials(point.params, run, trials=batch["trials"] if record else 1,
+                            seed=batch["seed"], workers=batch["workers"])  # fmt: skip
         lines += _write_files(named(record, k), None, Trajectory.from_trials(trials),
                               lambda: None, named(view, k))  # fmt: skip
     return lines

@@ -21,6 +21,7 @@ parameter set (a *point*):
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -100,6 +101,11 @@ class OrderPoint:
         """Samples of phi per trial."""
         return len(range(0, self.steps, self.every))
 
+    @functools.cached_property
+    def observables(self) -> dict[str, float | None]:
+        """phi_mean, phi_sem, susceptibility and binder of the point (:func:`observables`)."""
+        return observables(self.moments, self.params.agents)
+
     def summary(self) -> dict[str, Any]:
         """noise, density, agents, box, phi_mean, phi_sem, susceptibility, binder."""
         return {
@@ -107,24 +113,24 @@ class OrderPoint:
             "density": self.params.density,
             "agents": self.params.agents,
             "box": self.params.box,
-            **observables(self.moments, self.params.agents),
+            **self.observables,
         }
 
     @property
     def phi_mean(self) -> float:
-        return float(np.mean(self.moments[:, 0]))
+        return float(self.observables["phi_mean"])  # type: ignore[arg-type]
 
     @property
     def phi_sem(self) -> float | None:
-        return observables(self.moments, self.params.agents)["phi_sem"]
+        return self.observables["phi_sem"]
 
     @property
     def susceptibility(self) -> float:
-        return float(observables(self.moments, self.params.agents)["susceptibility"] or 0.0)
+        return float(self.observables["susceptibility"])  # type: ignore[arg-type]
 
     @property
     def binder(self) -> float:
-        return float(observables(self.moments, self.params.agents)["binder"] or 0.0)
+        return float(self.observables["binder"])  # type: ignore[arg-type]
 
     def to_frame(self) -> pd.DataFrame:
         """One row per trial: stream, its time averages of phi, phi^2, phi^4, every parameter."""
@@ -232,11 +238,17 @@ def grid_points(
     etas = _values("noise", noises)
     boxes = [params.box]
     if densities is not None:
-        boxes = []
-        for density in _values("density", densities):
-            check_real("density", density, gt=0.0)
-            boxes.append(math.sqrt(params.agents / density))
+        boxes = [box_at(params.agents, density) for density in _values("density", densities)]
     return [replace(params, noise=eta, box=box) for box in boxes for eta in etas]
+
+
+def box_at(agents: int, density: float) -> float:
+    """The side sqrt(N / density) of the box of ``agents`` drones at ``density``, unrounded.
+
+    (:func:`flocknav.box_for_density` rounds it to the paper's sizes.)
+    """
+    check_real("density", density, gt=0.0)
+    return math.sqrt(agents / density)
 
 
 def _values(name: str, values: Any) -> list[float]:

@@ -66,9 +66,7 @@ def _order(values: dict[str, Any]) -> tuple[AlignmentParams, dict[str, int]]:
 
     The box is sqrt(N / density) unrounded when only the density is given.
     """
-    import math
-
-    from flocknav.order import check_order_run
+    from flocknav.order import box_at, check_order_run
 
     run = {k: values.pop(k, options.default("order", k)) for k in _ORDER_RUN_KEYS}
     check_order_run(**run)
@@ -78,10 +76,7 @@ def _order(values: dict[str, Any]) -> tuple[AlignmentParams, dict[str, int]]:
         raise ValueError("density: give either box or density, not both")
     if "box" not in values:
         density = float(options.default("order", "density")) if density is None else density
-        check_real("density", density, gt=0.0)
-        values["box"] = math.sqrt(
-            values.get("agents", options.default("order", "agents")) / density
-        )
+        values["box"] = box_at(values.get("agents", options.default("order", "agents")), density)
     return AlignmentParams.for_model(model, **values), run
 
 

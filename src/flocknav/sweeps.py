@@ -395,16 +395,22 @@ def run_chunk(spec: dict[str, Any], index: int) -> list[dict[str, Any]]:
     """
     s, extra = _spec_of(json.dumps(spec, sort_keys=True))
     rows = []
+    built: dict[int, Any] = {}  # a chunk holds consecutive trials of few points
     for job in s.chunk_jobs(index):
         p, trial = divmod(job, s.trials)
         values = s.point(p)
         row: dict[str, Any] = {"point": p, "trial": trial, "seed": s.seed}
         row |= {k: values.get(k) for k in extra}
-        try:
-            params, setup = build(s.kind, values)
-        except Exception as exc:  # a point of a big, sampled sweep: recorded, not fatal
-            rows.append(row | {"status": "failed", "error": f"{type(exc).__name__}: {exc}"})
+        if p not in built:
+            try:
+                built[p] = build(s.kind, values)
+            except Exception as exc:  # a point of a big, sampled sweep: recorded, not fatal
+                built[p] = exc
+        if isinstance(built[p], Exception):
+            bad = built[p]
+            rows.append(row | {"status": "failed", "error": f"{type(bad).__name__}: {bad}"})
             continue
+        params, setup = built[p]
         if s.kind == "align":
             row |= {"model": params.model, **asdict(params), **asdict(setup)}
         elif s.kind == "order":

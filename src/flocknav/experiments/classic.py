@@ -18,14 +18,13 @@ Not the paper's experiments: they check flocknav's Vicsek variants
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flocknav.experiments.common import Outcome, Settings
-from flocknav.order import OrderPoint, run_curve
+from flocknav.order import OrderPoint, box_at, run_curve
 from flocknav.params import AlignmentParams
 
 if TYPE_CHECKING:
@@ -36,10 +35,6 @@ BETA_1995 = 0.45  # Vicsek et al. 1995, abstract
 
 def _vem(**overrides: Any) -> AlignmentParams:
     return AlignmentParams.for_model("vem", include_self=True, **overrides)
-
-
-def _box(agents: int, density: float) -> float:
-    return math.sqrt(agents / density)
 
 
 def _curve(points: list[AlignmentParams], run: dict[str, int], trials: int,
@@ -109,7 +104,7 @@ def run_vicsek1995(settings: Settings) -> Outcome:
     rows: list[Any] = []
     panel_a: dict[str, Any] = {}
     for n in sizes:
-        points = [_vem(agents=n, box=_box(n, 4.0), noise=eta) for eta in noises]
+        points = [_vem(agents=n, box=box_at(n, 4.0), noise=eta) for eta in noises]
         curve = _curve(points, run, trials, settings)
         phi = [p.phi_mean for p in curve]
         sem = [p.phi_sem or 0.0 for p in curve]
@@ -121,7 +116,7 @@ def run_vicsek1995(settings: Settings) -> Outcome:
     top = panel_a[str(largest)]
     fit = fit_power_law(noises, [r["phi"] for r in top], [r["susceptibility"] for r in top])
     n_b = 100 if quick else 400
-    points = [_vem(agents=n_b, box=_box(n_b, rho), noise=2.0) for rho in densities]
+    points = [_vem(agents=n_b, box=box_at(n_b, rho), noise=2.0) for rho in densities]
     curve_b = _curve(points, run, trials, settings)
     phi_b = [p.phi_mean for p in curve_b]
     ax_b.errorbar(densities, phi_b, yerr=[p.phi_sem or 0.0 for p in curve_b], marker="o", ms=3,
@@ -163,7 +158,7 @@ def run_chate2004(settings: Settings) -> Outcome:
     out: dict[str, Any] = {}
     for n in sizes:
         points = [
-            AlignmentParams.for_model("vem", agents=n, box=_box(n, 2.0), noise=eta, speed=0.5,
+            AlignmentParams.for_model("vem", agents=n, box=box_at(n, 2.0), noise=eta, speed=0.5,
                                       noise_model="vectorial", include_self=True)
             for eta in noises
         ]  # fmt: skip

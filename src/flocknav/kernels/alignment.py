@@ -32,6 +32,19 @@ VECTORIAL_UNIT = 2
 
 
 @njit(cache=True, nogil=True)
+def heading_sum(s):
+    """The sum of the unit headings ``(su, sv)`` and its length; phi is the length / N."""
+    u = s[U]
+    v = s[V]
+    su = 0.0
+    sv = 0.0
+    for q in range(s.shape[1]):
+        su += u[q]
+        sv += v[q]
+    return su, sv, math.sqrt(su * su + sv * sv)
+
+
+@njit(cache=True, nogil=True)
 def consistency(s, alpha, n_alpha, ref_u, ref_v, threshold, exact):
     """Eq. 20-22 and the polarisation; returns ``(deg, phi)``.
 
@@ -44,12 +57,7 @@ def consistency(s, alpha, n_alpha, ref_u, ref_v, threshold, exact):
     n = s.shape[1]
     u = s[U]
     v = s[V]
-    su = 0.0
-    sv = 0.0
-    for q in range(n):
-        su += u[q]
-        sv += v[q]
-    norm = math.sqrt(su * su + sv * sv)
+    su, sv, norm = heading_sum(s)
     phi = norm / n
     if math.isnan(ref_u):
         ref_u, ref_v = (su / norm, sv / norm) if norm > 0.0 else (1.0, 0.0)

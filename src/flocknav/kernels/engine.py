@@ -41,6 +41,7 @@ from flocknav.kernels.alignment import (
     VECTORIAL_UNIT,
     alpha_heading,
     consistency,
+    heading_sum,
     noisy_heading,
     normalise,
     sequential_sweep,
@@ -210,28 +211,27 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     # Angular noise: dtheta uniform on [-eta/2, eta/2]; vectorial: the direction
     # of the random unit vector xi, uniform on [0, 2 pi).
     lo_draw, hi_draw = (0.0, 2.0 * math.pi) if vectorial else (-half, half)
-    # Stage parameters.
-    c_align = r_align = c_rep = r_rep = c_att = r_att = 0.0
+    # Stage parameters. c_rep and c_att go into the pass scaled by the power of
+    # two that puts the larger in [0.5, 1) (exact), and the sums are scaled back
+    # after: tiny coefficients then neither underflow in the pass nor lose
+    # their ratio.
+    c_align = r_align = 0.0
     v_max = speed
+    e_f = 0
+    forces = (0.0, 0.0, 0.0, 0.0)
+    # A sequential sweep must also find drones that moved earlier in the sweep.
+    reach = radius + speed if sequential else radius
     if flocking:
         c_align, r_align, c_rep, r_rep, c_att, r_att, v_max = (
             coefficients[0], coefficients[1], coefficients[2], coefficients[3],
             coefficients[4], coefficients[5], coefficients[6],
         )  # fmt: skip
-    if flocking:
         reach = max(radius, r_align, r_att, safety)
-    else:  # a sequential sweep must also find drones that moved earlier in the sweep
-        reach = radius + speed if sequential else radius
-    ra2 = r_align * r_align
-    # c_rep and c_att go into the pass scaled by the power of two that puts the
-    # larger in [0.5, 1) (exact), and the sums are scaled back after: tiny
-    # coefficients then neither underflow in the pass nor lose their ratio.
-    e_f = math.frexp(max(c_rep, c_att))[1]
-    scale_back = math.ldexp(1.0, e_f)  # (|e_f| <= 333: exact, and x * 2^e_f == ldexp(x, e_f))
-    forces = (r_rep, r_att, 0.0, 0.0)
-    if flocking:
+        e_f = math.frexp(max(c_rep, c_att))[1]
         forces = (r_rep, r_att, math.ldexp(c_rep, -e_f) / r_rep,
                   math.ldexp(c_att, -e_f) / (r_att - r_rep))  # fmt: skip
+    ra2 = r_align * r_align
+    scale_back = math.ldexp(1.0, e_f)  # (|e_f| <= 333: exact, and x * 2^e_f == ldexp(x, e_f))
     reach2 = reach * reach
     s2 = safety * safety
     best2 = math.inf  # the smallest squared distance of a pair within reach so far
@@ -333,7 +333,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
             if record_phi:
                 phi_out[k] = phi
         elif record_phi:  # the polarisation alone (steady-state runs)
-            phi_out[k] = consistency(st, alpha, n, ref_u, ref_v, threshold, False)[1]
+            phi_out[k] = heading_sum(st)[2] / n
         if counts.shape[0] > 0:
             for p in range(n):
                 counts[k, layer[p] - 1] += 1

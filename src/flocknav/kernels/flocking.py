@@ -17,16 +17,8 @@ import numpy as np
 from numba import njit
 
 from flocknav.kernels.grid import minimum_image
+from flocknav.kernels.obstacles import point_segment
 from flocknav.kernels.stages import PAD, X, Y, fill_band
-
-
-@njit(cache=True, nogil=True)
-def _point_segment(px, py, ax, ay, bx, by):
-    ex = bx - ax
-    ey = by - ay
-    den = ex * ex + ey * ey
-    t = 0.0 if den == 0.0 else min(max(((px - ax) * ex + (py - ay) * ey) / den, 0.0), 1.0)
-    return math.hypot(px - ax - t * ex, py - ay - t * ey)
 
 
 @njit(cache=True, nogil=True)
@@ -45,7 +37,7 @@ def cross_track(px, py, wp, closed, heading, x0, y0):
     legs = p if closed else p - 1
     for s in range(legs):
         e = (s + 1) % p
-        best = min(best, _point_segment(px, py, wp[s, 0], wp[s, 1], wp[e, 0], wp[e, 1]))
+        best = min(best, point_segment(px, py, wp[s, 0], wp[s, 1], wp[e, 0], wp[e, 1]))
     return best
 
 

@@ -28,11 +28,17 @@ def signed_distance(kind, g, x, y):
         return (x - g[0]) * g[2] + (y - g[1]) * g[3]
     if kind == DISC:
         return math.hypot(x - g[0], y - g[1]) - g[2]
-    ex = g[2] - g[0]
-    ey = g[3] - g[1]
-    t = ((x - g[0]) * ex + (y - g[1]) * ey) / (ex * ex + ey * ey)
-    t = min(max(t, 0.0), 1.0)
-    return math.hypot(x - g[0] - t * ex, y - g[1] - t * ey)
+    return point_segment(x, y, g[0], g[1], g[2], g[3])
+
+
+@njit(cache=True, nogil=True)
+def point_segment(px, py, ax, ay, bx, by):
+    """Distance from ``(px, py)`` to the segment from ``(ax, ay)`` to ``(bx, by)``."""
+    ex = bx - ax
+    ey = by - ay
+    den = ex * ex + ey * ey
+    t = 0.0 if den == 0.0 else min(max(((px - ax) * ex + (py - ay) * ey) / den, 0.0), 1.0)
+    return math.hypot(px - ax - t * ex, py - ay - t * ey)
 
 
 @njit(cache=True, nogil=True)

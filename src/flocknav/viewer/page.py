@@ -11,6 +11,7 @@ The page needs no network and no library.
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import json
 import math
@@ -150,10 +151,11 @@ def write_view(
     snapshots = traj.check_trial(options.trial)
     chosen = picks(snapshots, options.every, options.max_frames)
     n, dims = int(traj.x.shape[2]), 2 if z is None else 3
-    size = page_size(len(chosen), n, dims, _fixed_size(traj, options, dims))
+    fixed = _fixed_size(traj, options, dims)
+    size = page_size(len(chosen), n, dims, fixed)
     if size > options.max_size * MEGABYTE:
         per_frame = page_size(2, n, dims, 0) - page_size(1, n, dims, 0)
-        room = options.max_size * MEGABYTE - page_size(0, n, dims, _fixed_size(traj, options, dims))
+        room = options.max_size * MEGABYTE - page_size(0, n, dims, fixed)
         fit = int(room // per_frame) if room > 0 else 0
         while fit > 0 and page_size(fit, n, dims, 0) > room:
             fit -= 1
@@ -301,6 +303,7 @@ def _meta_text(meta: dict[str, Any]) -> str:
     return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
+@functools.cache
 def _asset(name: str) -> str:
     return resources.files("flocknav.viewer").joinpath(name).read_text(encoding="utf-8")
 
