@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from flocknav.files import atomic
+from flocknav.metrics import layer_counts, layer_styles
 from flocknav.params import check_int, check_real
 from flocknav.trajectory import Trajectory
 
@@ -84,22 +85,24 @@ def animate(
     reference = traj.reference()
     box = traj.box
     x, y = traj.x[i], traj.y[i]
+    hops = traj.hops
+    names = [name for name, _ in layer_styles(hops).values()]
     fig, ax = plt.subplots(figsize=(6, 6), dpi=80)
     try:
         with atomic(out) as tmp, _Writer(tmp, fps) as write:
             for n, s in enumerate(picks):
                 ax.clear()
                 pos = np.column_stack([x[s], y[s]])
-                snapshot(pos, traj.heading[i, s], traj.layer[i, s], box=box, ax=ax)
+                snapshot(pos, traj.heading[i, s], traj.layer[i, s], box=box, ax=ax, hops=hops)
                 if box is None:  # a fixed view of the whole flight
                     ax.set_xlim(np.nanmin(x) - 0.5, np.nanmax(x) + 0.5)
                     ax.set_ylim(np.nanmin(y) - 0.5, np.nanmax(y) + 0.5)
-                counts = np.bincount(traj.layer[i, s], minlength=4)[1:]
+                counts = layer_counts(traj.layer[i, s], hops)
                 deg = _frame_consistency(traj.heading[i, s], traj.layer[i, s], reference)
                 ax.text(
                     0.02, 0.98,
                     f"step {int(traj.steps[s])}\nDeg = {deg:.4f}\n"
-                    f"alpha {counts[0]}  beta {counts[1]}  gamma {counts[2]}",
+                    "  ".join(f"{name} {c}" for name, c in zip(names, counts, strict=True)),
                     transform=ax.transAxes, va="top", fontsize="small", family="monospace",
                     bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
                 )  # fmt: skip

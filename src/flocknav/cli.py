@@ -318,6 +318,13 @@ def _format(value: float | None, digits: int = 2) -> str:
     return "n/a" if value is None else f"{value:.{digits}f}"
 
 
+def weights_text(params: Any) -> str:
+    """``k_alpha = 10  k_beta = 5  k_gamma = 1``, or a hop hierarchy's ``H = 3: k = 20,10,5,1``."""
+    if params.hop_weights:
+        return f"hops H = {params.hops}: k_0..k_H = {','.join(f'{w:g}' for w in params.weights)}"
+    return f"k_alpha = {params.k_alpha:g}  k_beta = {params.k_beta:g}  k_gamma = {params.k_gamma:g}"
+
+
 def _report(
     summary: dict[str, Any], params: AlignmentParams, run: RunParams, batch: dict[str, Any]
 ) -> str:
@@ -332,8 +339,7 @@ def _report(
         f"flocknav align: {params.model}  N = {params.agents}  L = {params.box:g}  "
         f"rho = {params.density:.3f}  r = {params.radius:g}  v0 = {params.speed:g}  "
         f"eta = {params.noise:g}",
-        f"  weights          k_alpha = {params.k_alpha:g}  k_beta = {params.k_beta:g}  "
-        f"k_gamma = {params.k_gamma:g}  ({params.update} update)",
+        f"  weights          {weights_text(params)}  ({params.update} update)",
         f"  reference        {reference}",
         f"  trials           {summary['trials']} (seed {batch['seed']}, "
         f"{batch['workers']} worker{'s' if batch['workers'] > 1 else ''})",
@@ -661,7 +667,7 @@ def _resolve_flight(
 def _flight_header(command: str, params: Any, batch: dict[str, Any]) -> list[str]:
     return [
         f"flocknav {command}: N = {params.agents}  v0 = {params.speed:g}  r = {params.radius:g}  "
-        f"eta = {params.noise:g}  k_alpha = {params.k_alpha:g}  k_beta = {params.k_beta:g}  "
+        f"eta = {params.noise:g}  {weights_text(params)}  "
         f"regulation {'on' if params.regulation else 'off'}",
         f"  trials           {batch['trials']} (seed {batch['seed']}, {batch['workers']} worker"
         f"{'s' if batch['workers'] > 1 else ''})",

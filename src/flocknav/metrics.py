@@ -99,16 +99,48 @@ def convergence_time(consistency: np.ndarray, threshold: float, patience: int) -
     return None
 
 
-def layer_counts(layers: np.ndarray) -> np.ndarray:
+def layer_counts(layers: np.ndarray, hops: int = 2) -> np.ndarray:
     """Drones per layer (alpha, beta, gamma) of a layer array (1, 2, 3; 0, padding, not counted).
 
-    An empty array counts ``[0, 0, 0]``; ``ValueError`` for any other code.
+    In a hop hierarchy of depth ``hops`` (H), drones per hop 0 .. H (codes 1
+    .. H + 1). An empty array counts zeros; ``ValueError`` for any other code.
 
     >>> layer_counts(np.array([], dtype=np.int8)).tolist()
     [0, 0, 0]
+    >>> layer_counts(np.array([1, 4, 5, 5, 2]), hops=4).tolist()
+    [1, 1, 0, 1, 2]
     """
+    far = hops + 1
     codes = np.asarray(layers, dtype=np.int64).ravel()
-    bad = codes[(codes < 0) | (codes > 3)]
+    bad = codes[(codes < 0) | (codes > far)]
     if bad.size:
-        raise ValueError(f"layers: got {int(bad[0])}, must be 1 (alpha), 2 (beta), 3 (gamma) or 0")
-    return np.bincount(codes, minlength=4)[1:4]
+        allowed = "1 (alpha), 2 (beta), 3 (gamma)" if far == 3 else f"1 to {far} (hop + 1)"
+        raise ValueError(f"layers: got {int(bad[0])}, must be {allowed} or 0")
+    return np.bincount(codes, minlength=far + 1)[1 : far + 1]
+
+
+# Layer colours: alpha red, beta (hop 1) blue, gamma (the last hop: H, and
+# the unconnected) purple, as in the paper's Figure 3; the hops between them
+# from this palette.
+_HOP_PALETTE = ("#2ca02c", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
+PAGE_COLOURS = ("#d62728", "#1f77b4", "#9467bd")
+
+
+def layer_styles(
+    hops: int = 2, colours: tuple[str, str, str] = PAGE_COLOURS
+) -> dict[int, tuple[str, str]]:
+    """Layer code -> (name, colour) for drawing: alpha, beta, gamma for H = 2,
+    else ``hop 0`` (alpha), ``hop 1`` ... ``hop H+`` (H hops or more, or unconnected).
+    ``colours``: those of alpha, hop 1 and the last hop.
+
+    >>> layer_styles()
+    {1: ('alpha', '#d62728'), 2: ('beta', '#1f77b4'), 3: ('gamma', '#9467bd')}
+    >>> [name for name, _ in layer_styles(3).values()]
+    ['alpha', 'hop 1', 'hop 2', 'hop 3+']
+    """
+    styles = {1: ("alpha", colours[0])}
+    for h in range(1, hops):
+        name = "beta" if hops == 2 else f"hop {h}"
+        styles[h + 1] = (name, colours[1] if h == 1 else _HOP_PALETTE[(h - 2) % len(_HOP_PALETTE)])
+    styles[hops + 1] = ("gamma" if hops == 2 else f"hop {hops}+", colours[2])
+    return styles

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -26,11 +26,13 @@ from flocknav.params import (
     BOUNDARIES,
     RunParams,
     check_choice,
+    check_hops,
     check_int,
     check_length,
     check_real,
     check_spread,
     check_weights,
+    columns,
     layer_weights,
 )
 from flocknav.scenarios.obstacles import Disc, HalfPlane, Obstacle, Segment, encode, wall
@@ -53,6 +55,8 @@ class FlockingParams:
         radius: interaction radius r: layers (eq. 7) and the follower graph.
         noise: eta; heading noise uniform on [-eta/2, eta/2].
         k_alpha, k_beta, k_gamma: layer weights (eq. 10).
+        hops, hop_weights: the hop-count hierarchy (as in
+            :class:`~flocknav.params.AlignmentParams`; WVEM is hops = 2).
         c_align, r_align: alignment coefficient and radius (r_align None: r).
         c_rep, r_rep: repulsion coefficient and range (eq. 17).
         c_att, r_att: attraction coefficient and range (eq. 16), r_rep < r_att.
@@ -71,6 +75,8 @@ class FlockingParams:
     k_alpha: float = 50.0
     k_beta: float = 16.0
     k_gamma: float = 1.0
+    hops: int = 2
+    hop_weights: tuple[float, ...] = ()
     c_align: float = 1.0
     r_align: float | None = None
     c_rep: float = 0.05
@@ -96,6 +102,7 @@ class FlockingParams:
         for name in ("radius", "r_rep", "r_att", "v_max"):
             check_length(name, getattr(self, name))
         check_weights(self)
+        object.__setattr__(self, "hop_weights", check_hops(self))
         # Repulsion and attraction are summed in one pass, scaled by the larger
         # coefficient: the smaller must not underflow against it.
         check_spread(self, ("c_rep", "c_att"), "coefficient", zero=True)
@@ -121,6 +128,11 @@ class FlockingParams:
     def space(self) -> Box:
         """The periodic box of side ``box``, or the open plane."""
         return Box(self.box)
+
+    @property
+    def weights(self) -> tuple[float, ...]:
+        """The weights by hop, ``k_0 .. k_H`` (``k_alpha, k_beta, k_gamma`` for H = 2)."""
+        return self.hop_weights or (self.k_alpha, self.k_beta, self.k_gamma)
 
     @property
     def alignment_radius(self) -> float:
@@ -241,7 +253,8 @@ class FlightSeries:
     """Per-step measurements of a flight, steps 0 .. last.
 
     Attributes:
-        layer_counts: int64 (K, 3), drones in layers alpha, beta, gamma.
+        layer_counts: int64 (K, H + 1), drones in layers alpha, beta, gamma
+            (for H = 2; by hop 0 .. H in a hop hierarchy).
         waypoint: int64 (K,), the first informed drone's current waypoint
             (-1 without informed drones; 0 for a constant heading).
         cross_track: float64 (K,), distance of the flock's centroid to the path
@@ -529,7 +542,7 @@ def fly(
     series = k_cap if run.record_series else 0
     deg = np.zeros(series)
     phi = np.zeros(series)
-    counts = np.zeros((k_cap, 3), np.int64)
+    counts = np.zeros((k_cap, params.hops + 1), np.int64)
     waypoint = np.zeros(k_cap, np.int64)
     track = np.zeros(k_cap)
     mean_distance = np.zeros((k_cap, m))
@@ -540,7 +553,7 @@ def fly(
         [params.c_align, params.alignment_radius, params.c_rep, params.r_rep, params.c_att,
          params.r_att, params.v_max]
     )  # fmt: skip
-    weights = np.array(layer_weights(params.k_alpha, params.k_beta, params.k_gamma))
+    weights = np.array(layer_weights(*params.weights))
     demanded = np.full(n, 0.0 if math.isnan(heading) else heading)
     last, _ = engine.run(
         (x, y, theta, knows, demanded, target, arrivals),
@@ -599,7 +612,7 @@ class Flights:
         for k in range(len(self.scenario.obstacles)):
             rows[f"dis_{k}"] = [r.dis[k] for r in self.results]
             rows[f"closest_approach_{k}"] = [r.closest_approach[k] for r in self.results]
-        for name, value in asdict(self.params).items():
+        for name, value in columns(self.params).items():
             rows[name] = value
         return rows
 

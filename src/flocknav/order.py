@@ -25,12 +25,12 @@ import functools
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from flocknav.params import MAX_INT, AlignmentParams, RunParams, check_int, check_real
+from flocknav.params import MAX_INT, AlignmentParams, RunParams, check_int, check_real, columns
 from flocknav.simulate import advance, map_trials, trial_seed
 from flocknav.state import paper_initial_state
 
@@ -148,7 +148,7 @@ class OrderPoint:
             }
         )
         for name, value in {
-            **asdict(self.params),
+            **columns(self.params),
             "transient": self.transient,
             "steps": self.steps,
             "every": self.every,

@@ -17,6 +17,7 @@ ValueError: radius: got -1, must be a finite number > 0
 
 from __future__ import annotations
 
+import itertools
 import math
 import numbers
 from dataclasses import dataclass, fields
@@ -58,18 +59,109 @@ def check_spread(params: Any, names: tuple[str, ...], noun: str, *, zero: bool =
             )
 
 
-def layer_weights(k_alpha: float, k_beta: float, k_gamma: float) -> list[float]:
-    """``[0, k_alpha, k_beta, k_gamma]`` scaled by the power of two that puts the
-    largest in ``[0.5, 1)``: exact, so the weighted means are bit for bit those
-    of the given weights, and tiny or huge weights neither underflow nor overflow.
+def layer_weights(*weights: float) -> list[float]:
+    """``[0, k_alpha, k_beta, k_gamma]`` (or ``[0, k_0, ..., k_H]``, by hop) scaled
+    by the power of two that puts the largest in ``[0.5, 1)``: exact, so the
+    weighted means are bit for bit those of the given weights, and tiny or huge
+    weights neither underflow nor overflow. Entry ``c`` is the weight of layer
+    code ``c`` (hop ``c - 1``).
 
     >>> layer_weights(10.0, 5.0, 1.0)
     [0.0, 0.625, 0.3125, 0.0625]
     >>> layer_weights(1e-320, 1e-320, 1e-320)
     [0.0, 0.98828125, 0.98828125, 0.98828125]
     """
-    exponent = math.frexp(max(k_alpha, k_beta, k_gamma))[1]
-    return [0.0, *(math.ldexp(k, -exponent) for k in (k_alpha, k_beta, k_gamma))]
+    exponent = math.frexp(max(weights))[1]
+    return [0.0, *(math.ldexp(k, -exponent) for k in weights)]
+
+
+# The hop-count hierarchy (docs/model.md section 4.2): at most this many hops,
+# so that a layer code (hop + 1) fits the int8 of recordings.
+MAX_HOPS = 100
+
+
+def parse_weights(name: str, text: str) -> tuple[float, ...]:
+    """``"20,10,5,1"`` as floats (the CLI's and config files' spelling of hop weights).
+
+    >>> parse_weights("hop_weights", "20, 10,5,1")
+    (20.0, 10.0, 5.0, 1.0)
+    """
+    try:
+        return tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise ValueError(
+            f"{name}: got {text!r}, must be numbers separated by commas (k_0,k_1,...,k_H)"
+        ) from None
+
+
+def columns(*objects: Any) -> dict[str, Any]:
+    """The fields of parameter dataclasses as table columns (one value each).
+
+    Hop weights become one string, ``"20.0,10.0,5.0,1.0"`` (``""``: none),
+    which :func:`parse_weights` reads back exactly.
+
+    >>> columns(AlignmentParams(hops=3, hop_weights=(20, 10, 5, 1)))["hop_weights"]
+    '20.0,10.0,5.0,1.0'
+    """
+    out: dict[str, Any] = {}
+    for obj in objects:
+        for f in fields(obj):
+            value = getattr(obj, f.name)
+            out[f.name] = ",".join(map(repr, value)) if isinstance(value, tuple) else value
+    return out
+
+
+def check_hops(params: Any) -> tuple[float, ...]:
+    """Check ``hops`` and ``hop_weights`` and return the hop weights as floats.
+
+    ``hop_weights`` empty: the weights are ``k_alpha, k_beta, k_gamma``, which
+    needs ``hops = 2`` (WVEM). Given: ``hops + 1`` weights ``k_0 > k_1 > ... >
+    k_H > 0``, and then ``k_alpha, k_beta, k_gamma`` must keep their defaults
+    (one set of weights, not two).
+    """
+    hops = params.hops
+    check_int("hops", hops, minimum=1, maximum=MAX_HOPS)
+    given = params.hop_weights
+    if isinstance(given, str):
+        given = parse_weights("hop_weights", given) if given.strip() else ()
+    try:
+        weights = tuple(given)
+    except TypeError:
+        raise ValueError(
+            f"hop_weights: got {given!r}, must be a sequence of numbers k_0 > ... > k_H > 0"
+        ) from None
+    if not weights:
+        if hops != 2:
+            raise ValueError(
+                f"hop_weights: got none, but hops = {hops} needs {hops + 1} weights k_0 > ... > "
+                f"k_{hops} > 0 (k_alpha, k_beta, k_gamma are the weights of hops = 2)"
+            )
+        return ()
+    shown = ",".join(f"{w:g}" if isinstance(w, numbers.Real) else repr(w) for w in weights)
+    if len(weights) != hops + 1:
+        raise ValueError(
+            f"hop_weights: got {len(weights)} weights ({shown}), must be hops + 1 = {hops + 1}"
+        )
+    for h, w in enumerate(weights):
+        check_real(f"hop_weights[{h}]", w, gt=0.0, limit=None)
+    weights = tuple(float(w) for w in weights)
+    if any(a <= b for a, b in itertools.pairwise(weights)):
+        raise ValueError(
+            f"hop_weights: got {shown}, must be strictly decreasing (k_0 > k_1 > ... > k_H > 0)"
+        )
+    if weights[-1] < MIN_WEIGHT_RATIO * weights[0]:
+        raise ValueError(
+            f"hop_weights: got {shown}, k_H must be >= {MIN_WEIGHT_RATIO:g} x k_0 "
+            "(summed together, it would underflow against it)"
+        )
+    defaults = {f.name: f.default for f in fields(params) if f.name in WEIGHT_NAMES}
+    for name, default in defaults.items():
+        if getattr(params, name) != default:
+            raise ValueError(
+                f"{name}: got {getattr(params, name)!r}, but hop_weights ({shown}) are the "
+                f"weights; give either hop_weights or {', '.join(WEIGHT_NAMES)}"
+            )
+    return weights
 
 
 def box_for_density(agents: int, density: float = PAPER_DENSITY) -> float:
@@ -213,6 +305,12 @@ class AlignmentParams:
         speed: constant speed v0 (eq. 2).
         noise: noise intensity eta; dtheta is uniform on [-eta/2, eta/2].
         k_alpha, k_beta, k_gamma: weights of alpha, beta, gamma drones (eq. 10).
+        hops: the hop-count hierarchy's depth H (docs/model.md section 4.2):
+            a drone's layer is its number of hops to the nearest alpha drone
+            in the interaction graph, capped at H. WVEM is H = 2.
+        hop_weights: the weights ``k_0 > k_1 > ... > k_H > 0`` by hop (a
+            sequence, or ``"20,10,5,1"``); empty: ``k_alpha, k_beta,
+            k_gamma``, which needs H = 2.
         informed: number of alpha drones (0 for VEM). They are drones
             0 .. informed-1, start at the corner (0, 0) and fly ``reference``.
         reference: heading of the alpha drones, the reference state theta_d of
@@ -238,6 +336,8 @@ class AlignmentParams:
     k_alpha: float = 10.0
     k_beta: float = 5.0
     k_gamma: float = 1.0
+    hops: int = 2
+    hop_weights: tuple[float, ...] = ()
     informed: int = 1
     reference: float = math.pi / 4
     update: str = "synchronous"
@@ -252,6 +352,7 @@ class AlignmentParams:
         check_length("speed", self.speed, zero=True)
         check_real("noise", self.noise, ge=0.0)
         check_weights(self)
+        object.__setattr__(self, "hop_weights", check_hops(self))
         check_int("informed", self.informed, minimum=0)
         if self.informed > self.agents:
             raise ValueError(f"informed: got {self.informed}, must be <= agents ({self.agents})")
@@ -278,6 +379,13 @@ class AlignmentParams:
         rather than being silently ignored.
         """
         check_choice("model", model, MODELS)
+        hops, hop_weights = overrides.get("hops", 2), overrides.get("hop_weights")
+        if model != "wvem" and (hops != 2 or hop_weights):
+            name, value = ("hops", hops) if hops != 2 else ("hop_weights", hop_weights)
+            raise ValueError(
+                f"{name}: got {value!r}, but model {model} has equal weights (use model wvem "
+                "for a hop hierarchy)"
+            )
         fixed: dict[str, Any] = {}
         if model == "vem":
             fixed = {"informed": 0, "k_alpha": 1.0, "k_beta": 1.0, "k_gamma": 1.0}
@@ -299,9 +407,14 @@ class AlignmentParams:
         """The model this is: ``vem``, ``vem-alpha`` or ``wvem``."""
         if self.informed == 0:
             return "vem"
-        if self.k_alpha == self.k_beta == self.k_gamma:
+        if len(set(self.weights)) == 1:
             return "vem-alpha"
         return "wvem"
+
+    @property
+    def weights(self) -> tuple[float, ...]:
+        """The weights by hop, ``k_0 .. k_H`` (``k_alpha, k_beta, k_gamma`` for H = 2)."""
+        return self.hop_weights or (self.k_alpha, self.k_beta, self.k_gamma)
 
     @property
     def space(self) -> Box:

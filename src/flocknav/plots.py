@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from flocknav.metrics import layer_styles
 from flocknav.state import wrap_angle
 
 if TYPE_CHECKING:
@@ -22,9 +23,6 @@ if TYPE_CHECKING:
     from flocknav.scenarios.obstacles import Obstacle
     from flocknav.scenarios.paths import Path
     from flocknav.trajectory import Trajectory
-
-LAYER_COLOURS = {1: "red", 2: "blue", 3: "purple"}
-LAYER_NAMES = {1: "alpha", 2: "beta", 3: "gamma"}
 
 
 def _axes(ax: Axes | None) -> Axes:
@@ -45,8 +43,9 @@ def snapshot(
     arrow: float | None = None,
     title: str | None = None,
     ax: Axes | None = None,
+    hops: int = 2,
 ) -> Axes:
-    """Drones as arrows coloured by layer (paper Figure 3).
+    """Drones as arrows coloured by layer (paper Figure 3), or by hop (``hops`` > 2).
 
     ``box`` draws the periodic box outline; ``radius`` the interaction
     radius around every alpha drone; ``arrow`` is the arrow length (default
@@ -58,13 +57,15 @@ def snapshot(
     lay = np.asarray(layers)
     span = box if box else float(np.ptp(pos, axis=0).max(initial=0.0)) or 1.0
     length = arrow if arrow else span / 40
-    for code in (3, 2, 1):  # alpha drawn last, on top
+    styles = layer_styles(hops, ("red", "blue", "purple"))
+    for code in sorted(styles, reverse=True):  # alpha drawn last, on top
         sel = lay == code
         if sel.any():
+            name, colour = styles[code]
             ax.quiver(
                 pos[sel, 0], pos[sel, 1], length * np.cos(th[sel]), length * np.sin(th[sel]),
-                color=LAYER_COLOURS[code], angles="xy", scale_units="xy", scale=1.0,
-                width=0.004, label=f"{LAYER_NAMES[code]} ({int(sel.sum())})",
+                color=colour, angles="xy", scale_units="xy", scale=1.0,
+                width=0.004, label=f"{name} ({int(sel.sum())})",
             )  # fmt: skip
     if radius:
         from matplotlib.patches import Circle
@@ -236,7 +237,7 @@ def figure(traj: Trajectory, trial: int = 0) -> Figure:
     if traj.kind == "align":
         fig, (left, right) = plt.subplots(1, 2, figsize=(12, 5.5))
         snapshot(pos[-1], traj.heading[i, k - 1], traj.layer[i, k - 1], box=traj.box,
-                 title=f"step {int(traj.steps[k - 1])}", ax=left)  # fmt: skip
+                 title=f"step {int(traj.steps[k - 1])}", ax=left, hops=traj.hops)  # fmt: skip
         deviation(traj.steps[:k], traj.heading[i, :k], traj.reference(),
                   alpha=traj.layer[i, 0] == 1, consistency=consistency_series(traj, trial),
                   ax=right)  # fmt: skip

@@ -20,13 +20,13 @@ import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from flocknav.metrics import consistency_degree, polarisation
-from flocknav.params import AlignmentParams, RunParams, check_int, layer_weights
+from flocknav.params import AlignmentParams, RunParams, check_int, columns, layer_weights
 from flocknav.resources import cap_workers
 from flocknav.state import State, check_given, paper_initial_state
 
@@ -54,7 +54,8 @@ class Series:
     Attributes:
         consistency: float64 (K,), Deg(k) of eq. 22.
         polarisation: float64 (K,), phi(k).
-        layer_counts: int64 (K, 3), drones in layers alpha, beta, gamma.
+        layer_counts: int64 (K, H + 1), drones in layers alpha, beta, gamma
+            (for H = 2; by hop 0 .. H in a hop hierarchy).
     """
 
     consistency: np.ndarray
@@ -268,10 +269,10 @@ def advance(
     length = run.max_steps + 1 if run.record_series else 0
     deg = np.zeros(0 if phi_only else length)
     phi = np.zeros(run.max_steps + 1 if phi_only else length)
-    counts = np.zeros((0 if phi_only else length, 3), np.int64)
+    counts = np.zeros((0 if phi_only else length, params.hops + 1), np.int64)
     snaps = Recording.buffers(run.max_steps, run.record_every, n)
     reference = params.reference if params.informed > 0 else math.nan
-    weights = np.array(layer_weights(params.k_alpha, params.k_beta, params.k_gamma))
+    weights = np.array(layer_weights(*params.weights))
     zeros = np.zeros(n, np.int64)
     update = engine.SEQUENTIAL if params.update == "sequential" else engine.SYNCHRONOUS
     last, k_con = engine.run(
@@ -423,7 +424,7 @@ class Trials:
             ]
         )  # fmt: skip
         rows["k_con"] = pd.array(rows["k_con"].tolist(), dtype="Int64")
-        for name, value in {**asdict(self.params), **asdict(self.run)}.items():
+        for name, value in columns(self.params, self.run).items():
             rows[name] = value
         return rows
 

@@ -68,12 +68,12 @@ from concurrent.futures import (
     wait,
 )
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from flocknav.files import atomic
-from flocknav.params import check_int
+from flocknav.params import check_int, columns
 from flocknav.resources import cap_workers, check_memory
 from flocknav.setups import KEYS, KINDS, build, check_keys
 
@@ -313,7 +313,8 @@ def _check_type(name: str, value: Any, want: type | None) -> None:
 # --- what a chunk holds --------------------------------------------------------
 
 _ARROW = {"int": "int64", "float": "float64", "float | None": "float64", "bool": "bool",
-          "str": "string", "int | None": "int64"}  # fmt: skip
+          "str": "string", "int | None": "int64",
+          "tuple[float, ...]": "string"}  # fmt: skip
 
 
 def _outcome_types(kind: str) -> list[tuple[str, str]]:
@@ -412,11 +413,11 @@ def run_chunk(spec: dict[str, Any], index: int) -> list[dict[str, Any]]:
             continue
         params, setup = built[p]
         if s.kind == "align":
-            row |= {"model": params.model, **asdict(params), **asdict(setup)}
+            row |= {"model": params.model, **columns(params, setup)}
         elif s.kind == "order":
-            row |= {"model": params.model, **asdict(params), **setup}
+            row |= {"model": params.model, **columns(params), **setup}
         else:
-            row |= asdict(params)
+            row |= columns(params)
         try:
             row |= _outcome(s.kind, params, setup, s.seed, trial)
             row |= {"status": "ok", "error": ""}

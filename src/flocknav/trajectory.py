@@ -44,7 +44,8 @@ class Trajectory:
         kind: ``align``, ``navigate`` or ``avoid``.
         steps: int64 (S,), the recorded step numbers.
         x, y, heading: float64 (T, S, N); NaN after a trial's last step.
-        layer, flags: int8 (T, S, N): 1 alpha, 2 beta, 3 gamma (0 after
+        layer, flags: int8 (T, S, N): 1 alpha, 2 beta, 3 gamma (in a hop
+            hierarchy of depth H, 1 + the hop count, 1 to H + 1; 0 after
             the end); scenario flags s_i of eq. 13 (0 for alignment runs).
         trials: int64 (T,), each trial's stream index; last_step: int64 (T,).
         following: bool (T, N) for flights (the informed drone's group at
@@ -71,6 +72,11 @@ class Trajectory:
     @property
     def params(self) -> dict[str, Any]:
         return dict(self.config["params"])
+
+    @property
+    def hops(self) -> int:
+        """The hop hierarchy's depth H (2 for WVEM and files older than hops)."""
+        return int(self.params.get("hops", 2))
 
     @property
     def box(self) -> float | None:
@@ -255,7 +261,14 @@ _JSON: dict[str, tuple[Callable[[Any], bool], str]] = {
     "str": (lambda v: isinstance(v, str), "a string"),
     "bool": (lambda v: isinstance(v, bool), "true or false"),
     "None": (lambda v: v is None, "null"),
+    "tuple[float, ...]": (
+        lambda v: isinstance(v, list) and all(_JSON["float"][0](w) for w in v),
+        "a list of numbers",
+    ),
 }
+# Parameter fields newer than the first recordings: a file without them reads
+# with their defaults (the hierarchy of WVEM).
+_NEWER_FIELDS = ("hops", "hop_weights")
 
 
 def _one_line(exc: BaseException) -> str:
@@ -445,10 +458,15 @@ def _parse(ds: xr.Dataset, name: str) -> dict[str, Any]:
             "snapshots must come first"
         )
     layer, flags = arrays["layer"], arrays["flags"]
-    bad_layer = np.where(shot[..., None], (layer < 1) | (layer > 3), layer != 0)
+    far = params.hops + 1
+    bad_layer = np.where(shot[..., None], (layer < 1) | (layer > far), layer != 0)
     if bad_layer.any():
         t, s, d = np.argwhere(bad_layer)[0]
-        allowed = "1 (alpha), 2 (beta) or 3 (gamma)" if shot[t, s] else "0 (padding)"
+        allowed = (
+            ("1 (alpha), 2 (beta) or 3 (gamma)" if far == 3 else f"1 to {far} (hop + 1)")
+            if shot[t, s]
+            else "0 (padding)"
+        )
         raise damaged(
             f"variable layer: got {_show(layer[t, s, d])} for drone {d} at trial {trials[t]} "
             f"step {steps[s]}, must be {allowed}"
@@ -510,6 +528,8 @@ def _check_keys(
 
 def _build(data: Any, cls: type, what: str, damaged: Callable[[str], ValueError]) -> Any:
     """``cls(**data)`` from a JSON object with every field of ``cls``, or a ``damaged`` error."""
+    if isinstance(data, dict):  # (a file older than a field reads with its default)
+        data = {f.name: f.default for f in fields(cls) if f.name in _NEWER_FIELDS} | data
     _check_keys(data, tuple(f.name for f in fields(cls)), what, damaged)
     for f in fields(cls):  # JSON types first: the classes check values, not types
         kinds = [k.strip() for k in str(f.type).split("|")]

@@ -13,14 +13,14 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flocknav.files import atomic
-from flocknav.params import AlignmentParams, RunParams
+from flocknav.params import AlignmentParams, RunParams, columns
 from flocknav.simulate import map_trials, run_trial, summarise
 
 if TYPE_CHECKING:
@@ -95,8 +95,7 @@ def run_points(
             "seed": settings.seed,
             "model": points[j].model,
             **r.outcome(),
-            **asdict(points[j]),
-            **asdict(run),
+            **columns(points[j], run),
         }
 
     def progress(done: int) -> None:

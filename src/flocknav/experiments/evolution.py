@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flocknav.experiments.common import Outcome, Settings, paper_params
-from flocknav.params import AlignmentParams, RunParams
+from flocknav.params import AlignmentParams, RunParams, columns
 from flocknav.simulate import Recording, Series, TrialResult, run_trial
 from flocknav.state import wrap_angle
 
@@ -28,7 +27,7 @@ def _record(settings: Settings) -> tuple[AlignmentParams, TrialResult, Recording
 
 def _columns(params: AlignmentParams, seed: int) -> dict[str, Any]:
     """The columns every row shares: the trial's stream and every parameter."""
-    return {"trial": 0, "seed": seed, **asdict(params)}
+    return {"trial": 0, "seed": seed, **columns(params)}
 
 
 def _snapshot_table(

@@ -12,7 +12,8 @@ one state, kept sorted by cell (rows ``X, Y, U, V, TH`` of
    drones detect an obstacle, and whether they become alpha;
 3. **path**: each informed drone's demanded heading (its constant heading,
    or at its waypoint), avoidance outranking it (eq. 15);
-4. **layers** (eq. 7-8);
+4. **layers** (eq. 7-8), or the hop hierarchy's hop counts: a breadth-first
+   search from the alpha drones;
 5. **measurements**: consistency and polarisation (eq. 20-22), layer counts,
    the path's and obstacles' measures, the pair statistics (with the
    flocking sums, in the same pass) and the snapshots;
@@ -121,7 +122,9 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         docs/physics.md). box: side of the periodic
         box, 0.0 for the open plane (see ``flocknav.space.Box``). radius:
         interaction radius r (layers; VICSEK alignment). weights: float64
-        (4,), ``[unused, k_alpha, k_beta, k_gamma]``. coefficients (FLOCKING):
+        (H + 2,), ``[unused, k_0, ..., k_H]`` by layer code (hop + 1): the
+        hop hierarchy of depth H, ``[unused, k_alpha, k_beta, k_gamma]`` for
+        WVEM (H = 2). coefficients (FLOCKING):
         float64 (7,), ``c_align, r_align, c_rep, r_rep, c_att, r_att, v_max``
         of eq. 16-19. regulation: detecting drones become alpha (eq. 14).
     path (docs/model.md section 6.1): ``(wp, closed, heading, laps)``:
@@ -144,7 +147,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     measures, one row per step 0 .. max_steps, each off when of length 0:
         ``(deg, phi, counts, waypoint, track, mean_distance, closest,
         totals)``: deg, phi float64 (K,) consistency degree and
-        polarisation (each on its own); counts int64 (K, 3) layer counts; waypoint int64 (K,)
+        polarisation (each on its own); counts int64 (K, H + 1) layer counts; waypoint int64 (K,)
         the first informed drone's target; track float64 (K,) cross-track
         distance of the centroid; mean_distance float64 (K, M) mean signed
         distance of the drones to each obstacle; closest float64 (M,):
@@ -169,6 +172,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     n = x.shape[0]
     m_obs = ob_kind.shape[0]
     flocking = velocity == FLOCKING
+    hops = weights.shape[0] - 2  # H: weights are [unused, k_0, ..., k_H]
     sequential = not flocking and update == SEQUENTIAL
     if flocking:  # (the noise variants are the alignment models')
         noise_model = ANGULAR
@@ -196,6 +200,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     avoid = np.zeros(n)
     dem = np.zeros(n)
     layer = np.empty(n, np.int64)
+    queue = np.empty(n, np.int64)  # the hop search's
     wu = np.empty(n)
     wv = np.empty(n)
     nu = np.empty(n)
@@ -322,7 +327,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                 if detects[p] and alpha[p]:
                     dem[p] = avoid[p]  # avoidance outranks navigation (eq. 15)
         # 4. Layers.
-        n_alpha = layers(st, alpha, layer, box, radius, grid, start, brute, runs)
+        n_alpha = layers(st, alpha, layer, box, radius, hops, grid, start, brute, runs, queue)
         # 5. Measurements of step k.
         deg = 0.0
         if stop_on_deg or record_deg:

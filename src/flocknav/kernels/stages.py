@@ -3,7 +3,8 @@
 The engine keeps the drones sorted by cell in a float state with one drone a
 column (rows ``X, Y, U, V, TH``); these are the stages alignment trials and
 flights share: the layer codes and angle wrap, the stable counting sort by
-cell (:func:`resort`), the layers of eq. 7-8 (:func:`layers`), the band of
+cell (:func:`resort`), the layers of eq. 7-8 and
+of the hop hierarchy (:func:`layers`), the band of
 three cell rows a drone's candidates are read from (:func:`fill_band`), a
 drone's heading angle (:func:`angle`) and the noise turn of a unit heading
 (:func:`turn`).
@@ -92,8 +93,16 @@ def resort(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
 
 
 @njit(cache=True, nogil=True)
-def layers(s, alpha, layer, box, radius, grid, start, brute, runs):
-    """Eq. 7-8: alpha (flag set), beta (0 < distance <= radius from an alpha), gamma.
+def layers(s, alpha, layer, box, radius, hops, grid, start, brute, runs, queue):
+    """Eq. 7-8, and the hop-count hierarchy: a drone's layer code is 1 + its hops.
+
+    Alpha drones (flag set) have code 1 (hop 0); a breadth-first search over
+    the interaction graph (neighbours at ``0 < distance <= radius``) gives
+    every other drone 1 + its number of hops to the nearest alpha drone,
+    capped at ``hops`` (H): drones farther than H - 1 hops, or not connected
+    to an alpha drone, get code H + 1. With H = 2 these are the paper's
+    alpha (1), beta (2) and gamma (3). ``queue``: int64 (N,) scratch space.
+    Each drone is expanded at most once: O(N x neighbours).
 
     Returns the number of alpha drones.
     """
@@ -103,46 +112,48 @@ def layers(s, alpha, layer, box, radius, grid, start, brute, runs):
     x = s[X]
     y = s[Y]
     r2 = radius * radius
+    far = hops + 1
     n_alpha = 0
     for q in range(n):
         if alpha[q]:
             layer[q] = ALPHA
+            queue[n_alpha] = q
             n_alpha += 1
         else:
-            layer[q] = GAMMA
-    if n_alpha == 0:
-        return 0
-    for a in range(n):
-        if not alpha[a]:
-            continue
-        if brute:
-            for q in range(n):
-                if not alpha[q]:
-                    dx = minimum_image(x[q] - x[a], box)
-                    dy = minimum_image(y[q] - y[a], box)
-                    d2 = dx * dx + dy * dy
-                    if 0.0 < d2 <= r2:
-                        layer[q] = BETA
-            continue
-        nr = block_runs(
-            cell_index(x[a], y[a], mx, my, h, x0, y0),
-            mx,
-            my,
-            box,
-            start,
-            lo,
-            hi,
-            sx,
-            sy,
-        )
-        for r in range(nr):
-            for q in range(lo[r], hi[r]):
-                if not alpha[q]:
-                    dx = x[q] + sx[r] - x[a]
-                    dy = y[q] + sy[r] - y[a]
-                    d2 = dx * dx + dy * dy
-                    if 0.0 < d2 <= r2:
-                        layer[q] = BETA
+            layer[q] = far
+    head = 0
+    tail = n_alpha
+    code = ALPHA + 1  # the code the current frontier gives its unreached neighbours
+    while head < tail and code < far:
+        end = tail
+        for t in range(head, end):
+            a = queue[t]
+            if brute:
+                for q in range(n):
+                    if layer[q] == far:
+                        dx = minimum_image(x[q] - x[a], box)
+                        dy = minimum_image(y[q] - y[a], box)
+                        d2 = dx * dx + dy * dy
+                        if 0.0 < d2 <= r2:
+                            layer[q] = code
+                            queue[tail] = q
+                            tail += 1
+                continue
+            nr = block_runs(
+                cell_index(x[a], y[a], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy
+            )
+            for r in range(nr):
+                for q in range(lo[r], hi[r]):
+                    if layer[q] == far:
+                        dx = x[q] + sx[r] - x[a]
+                        dy = y[q] + sy[r] - y[a]
+                        d2 = dx * dx + dy * dy
+                        if 0.0 < d2 <= r2:
+                            layer[q] = code
+                            queue[tail] = q
+                            tail += 1
+        head = end
+        code += 1
     return n_alpha
 
 

@@ -22,11 +22,19 @@ if TYPE_CHECKING:
 
 # Each colouring: its variable, and per code its name, colour and drawing size
 # (1 when absent). Codes are uint8 per drone and frame; code 0 (padding) is not drawn.
-# A hop hierarchy would add {"name": "hop", ...} with hop counts as codes.
-LAYER_COLOURING: dict[str, Any] = {
-    "name": "layer",
-    "codes": {"1": ["alpha", "#d62728", 1.6], "2": ["beta", "#1f77b4"], "3": ["gamma", "#9467bd"]},
-}
+# The layer colouring's codes are 1 + the hop count in a hop hierarchy.
+
+
+def layer_colouring(hops: int = 2) -> dict[str, Any]:
+    """The ``layer`` colouring: alpha, beta, gamma (or hop 0 .. H), alpha drawn larger."""
+    from flocknav.metrics import layer_styles
+
+    codes = {str(c): [name, colour, *([1.6] if c == 1 else [])]
+             for c, (name, colour) in layer_styles(hops).items()}  # fmt: skip
+    return {"name": "layer", "codes": codes}
+
+
+LAYER_COLOURING: dict[str, Any] = layer_colouring()
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,7 +46,8 @@ class Frames:
         steps: int64 (F,), the recorded step of each frame.
         positions: float64 (F, N, D), D = 2 or 3.
         directions: float64 (F, N, D), unit headings.
-        colourings: name -> uint8 (F, N) codes (``layer``: 1 alpha, 2 beta, 3 gamma).
+        colourings: name -> uint8 (F, N) codes (``layer``: 1 alpha, 2 beta, 3 gamma;
+            1 + the hop count in a hop hierarchy, whose depth is ``meta["hops"]``).
         deg, phi: float64 (F,): consistency degree (eq. 22) and polarisation.
         box: the periodic box side, or None in the open plane.
         scenario: the flight's scenario as a dict (path, obstacles), or None.
@@ -163,6 +172,7 @@ def build(
         "seed": traj.seed,
         "trial": trial,
         "reference": traj.reference(),
+        "hops": traj.hops if traj.hops != 2 else None,
     }
     return Frames(
         kind=traj.kind,

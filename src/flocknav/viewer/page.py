@@ -24,7 +24,7 @@ import numpy as np
 
 from flocknav.files import atomic
 from flocknav.params import check_int, check_real
-from flocknav.viewer.frames import LAYER_COLOURING, Frames, build, load, picks
+from flocknav.viewer.frames import Frames, build, layer_colouring, load, picks
 
 if TYPE_CHECKING:
     from flocknav.trajectory import Trajectory
@@ -272,7 +272,8 @@ def _meta(
 ) -> dict[str, Any]:
     colourings = []
     for name, data in colours.items():
-        spec = LAYER_COLOURING if name == "layer" else {"name": name, "codes": {}}
+        spec = (layer_colouring(int(facts.get("hops", 2))) if name == "layer"
+                else {"name": name, "codes": {}})  # fmt: skip
         colourings.append({**spec, "data": data})
     drawn = None
     if scenario is not None:
