@@ -1,4 +1,4 @@
-"""The hop-count hierarchy: layers are hops to the nearest alpha drone (docs/model.md 4.2).
+"""The hop-count hierarchy: layers are hops to the nearest alpha drone (docs/model.md 3.1).
 
 Checked against networkx's breadth-first search and a plain numpy O(N^2)
 oracle of one heading update; WVEM is the hierarchy of depth 2, bit for bit.

@@ -1041,3 +1041,244 @@ def plot(
 
     save_figure(figure(traj, trial), output)
     typer.echo(f"flocknav plot: trial {trial} ({traj.kind}) -> {output}")
+
+
+def _tune_objectives() -> str:
+    from flocknav.tune import DEFAULT_OBJECTIVE, OBJECTIVES
+
+    return "; ".join(
+        f"{kind}: "
+        + ", ".join(f"{name} (default)" if name == DEFAULT_OBJECTIVE[kind] else name for name in o)
+        for kind, o in OBJECTIVES.items()
+    )
+
+
+_TUNE_OBJECTIVES = _tune_objectives()
+
+
+@app.command("tune")
+def tune_command(
+    kind: Annotated[str, typer.Argument(help="The set-up: align, navigate or avoid")],
+    params: Annotated[
+        str,
+        typer.Option(
+            help="Keys to tune, comma-separated: NAME (default bounds) or "
+            "NAME=LO:HI[:log|:linear]; hop_weights (with --set hops=H) is tuned as "
+            "H ratios k_h/k_{h+1} in 1.05:20"
+        ),
+    ],
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="A fixed option KEY=VALUE of the set-up (repeatable)"),
+    ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="TOML file of fixed options (the set-up's keys; trials, seed, workers as defaults)"
+        ),
+    ] = None,
+    objective: Annotated[
+        str | None,
+        typer.Option(
+            help=f"What to optimise: {_TUNE_OBJECTIVES}. A trial that did not "
+            "converge counts as max_steps in the k_con objectives"
+        ),
+    ] = None,
+    direction: Annotated[
+        str | None,
+        typer.Option(
+            help="minimize or maximize [default: the objective's: k_con, steps and "
+            "collisions minimised, the rest maximised]"
+        ),
+    ] = None,
+    trials: Annotated[
+        int | None,
+        typer.Option(
+            help="Trials per evaluation, the same 0..n-1 for every candidate [default: 50]"
+        ),
+    ] = None,
+    budget: Annotated[
+        int, typer.Option(help="Complete evaluations the study should hold (a rerun resumes)")
+    ] = 30,
+    seed: Annotated[
+        int | None, typer.Option(help="Root seed of the trials and of the sampler [default: 0]")
+    ] = None,
+    sampler: Annotated[str, typer.Option(help="tpe, cmaes or random")] = "tpe",
+    workers: Annotated[
+        int | None, typer.Option(help="Local processes [default: all cores]")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler ADDRESS, or 'local' for a LocalCluster")
+    ] = None,
+    study: Annotated[
+        Path | None,
+        typer.Option(
+            help="Optuna SQLite file FILE.db: the study resumes when rerun "
+            "[default: none, in memory]"
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="One row per evaluation to FILE (.parquet or .csv)"),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            help="Draw the history and the objective over the two most important "
+            "parameters to FILE (.png, .pdf, .svg)"
+        ),
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
+    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
+) -> None:
+    """Tune numeric options of a set-up with Optuna on common random numbers.
+
+    Every candidate runs the same trials 0..n-1 of --seed; the set-up's
+    defaults for the tuned keys are evaluated once on them too, and the best
+    is reported against them (a paired standard error). A trial that did not
+    converge counts as max_steps in the k_con objectives. SIGINT or SIGTERM
+    stops it, keeping the finished evaluations in --study: the same command
+    resumes.
+    """
+    import signal
+    import threading
+
+    client = None
+    try:
+        require("tune", "tune", "optuna")
+        if sampler == "cmaes":
+            require("sampler", "tune", "cmaes")
+        from flocknav import tune as tuning
+
+        if kind not in tuning.KINDS:
+            raise ValueError(f"kind: got {kind!r}, must be one of {', '.join(tuning.KINDS)}")
+        fixed: dict[str, Any] = {}
+        batch: dict[str, Any] = {}
+        if config is not None:
+            from flocknav.config import load_config
+
+            given = load_config(config, {**KEYS[kind], "trials": int, "seed": int, "workers": int})
+            batch = {k: given.pop(k) for k in ("trials", "seed", "workers") if k in given}
+            fixed = given
+        fixed |= tuning.parse_set(kind, set_ or [])
+        trials = batch.get("trials", 50) if trials is None else trials
+        seed = batch.get("seed", 0) if seed is None else seed
+        workers = batch.get("workers") if workers is None else workers
+        check_int("trials", trials, minimum=1)
+        check_int("budget", budget, minimum=1)
+        check_int("seed", seed, minimum=0)
+        if workers is not None:
+            check_int("workers", workers, minimum=1)
+        tuning.make_sampler(sampler, 0)
+        space = tuning.parse_params(kind, params, fixed)
+        goal = tuning.objective_for(kind, objective, direction)
+        tuning.check_setup(kind, fixed, space)
+        _check_out(out)
+        if plot is not None:
+            _check_figure("plot", plot)
+        if study is not None:
+            check_writable("study", study)
+        spec = tuning.study_spec(kind, fixed, space, goal, trials, seed, sampler)
+        tuning.open_study(study, spec, goal.direction)  # another tuning's file: refused now
+        if scheduler is not None:
+            client = _dask_executor(scheduler, workers)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    _compile_notice("tune", (kind,))
+    stopped_by: list[int] = []
+
+    def stop(signum: int, frame: Any) -> None:
+        stopped_by.append(signum)
+        raise KeyboardInterrupt
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, stop)
+    bar = None
+    if not quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=budget, unit="eval", desc="tune", file=sys.stderr)
+
+    def progress(done: int, total: int, best: float | None) -> None:
+        if bar is not None:
+            bar.update(done - bar.n)
+            if best is not None:
+                bar.set_postfix_str(f"best {best:.4g}")
+
+    try:
+        result = tuning.tune(
+            kind, fixed, space, goal.name, trials=trials, budget=budget, seed=seed,
+            workers=workers, storage=study, sampler=sampler, direction=goal.direction,
+            executor=client.get_executor() if client is not None else None, progress=progress,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+        signum = stopped_by[0] if stopped_by else int(signal.SIGINT)
+        name = signal.Signals(signum).name
+        if study is None:
+            kept = "nothing is kept (no --study file); give --study FILE.db to make it resumable"
+        else:
+            done = len(tuning.completed(tuning.open_study(study, spec, goal.direction)))
+            kept = f"{done} of {budget} evaluations are in {study}; run the same command to resume"
+        typer.echo(f"flocknav tune: stopped by {name}; {kept}", err=True)
+        raise typer.Exit(code=128 + signum) from None
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    finally:
+        if bar is not None:
+            bar.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        if client is not None:
+            client.close()
+    lines = _tune_report(result, sampler, study)
+    if out is not None:
+        write_table(result.table(), out)
+        lines.append(f"  evaluations      {out}")
+    if plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        save_figure(tuning.figure(result), plot)
+        lines.append(f"  figure           {plot}")
+    if as_json:
+        typer.echo(json.dumps({**result.summary(), "study": None if study is None else str(study)}))
+        return
+    typer.echo("\n".join(lines))
+
+
+def _tune_report(result: Any, sampler: str, study: Path | None) -> list[str]:
+    def values(chosen: dict[str, Any]) -> str:
+        return "  ".join(
+            f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in chosen.items()
+        )
+
+    def pm(value: float, error: float) -> str:
+        return f"{value:.4g} +- {'n/a' if not math.isfinite(error) else f'{error:.2g}'}"
+
+    best = result.study.best_trial.number
+    lines = [
+        f"flocknav tune: {result.kind}, {result.objective_name} ({result.direction}) over "
+        f"{', '.join(result.space.names)}  ({sampler}, seed {result.seed})",
+        f"  trials           {result.trials} per evaluation, the same for every candidate "
+        f"(trials 0..{result.trials - 1} of seed {result.seed})",
+        f"  evaluations      {result.evaluations}"
+        + (f" in {study}" if study is not None else " (in memory)"),
+        f"  best             {values(result.best)}  (evaluation {best})",
+        f"  objective        {pm(result.objective, result.stderr)}",
+    ]
+    if result.default_error:
+        lines.append(f"  default          none ({result.default_error})")
+    else:
+        lines += [
+            f"  default          {values(result.default)}: "
+            f"{pm(result.default_objective, result.default_stderr)}",
+            f"  best - default   {pm(result.difference, result.difference_stderr)}  (paired: "
+            "the same trials)",
+        ]
+    if result.objective_name.endswith("k_con"):
+        lines.append("  (a trial that did not converge counts as max_steps)")
+    lines.append(f"  wall time        {result.seconds:.2f} s")
+    return lines

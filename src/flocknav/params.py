@@ -75,7 +75,7 @@ def layer_weights(*weights: float) -> list[float]:
     return [0.0, *(math.ldexp(k, -exponent) for k in weights)]
 
 
-# The hop-count hierarchy (docs/model.md section 4.2): at most this many hops,
+# The hop-count hierarchy (docs/model.md section 3.1): at most this many hops,
 # so that a layer code (hop + 1) fits the int8 of recordings.
 MAX_HOPS = 100
 
@@ -305,7 +305,7 @@ class AlignmentParams:
         speed: constant speed v0 (eq. 2).
         noise: noise intensity eta; dtheta is uniform on [-eta/2, eta/2].
         k_alpha, k_beta, k_gamma: weights of alpha, beta, gamma drones (eq. 10).
-        hops: the hop-count hierarchy's depth H (docs/model.md section 4.2):
+        hops: the hop-count hierarchy's depth H (docs/model.md section 3.1):
             a drone's layer is its number of hops to the nearest alpha drone
             in the interaction graph, capped at H. WVEM is H = 2.
         hop_weights: the weights ``k_0 > k_1 > ... > k_H > 0`` by hop (a
