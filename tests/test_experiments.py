@@ -43,6 +43,7 @@ def test_every_module_registers_its_experiments():
         *[f"fig{k}" for k in range(3, 11)],
         "vicsek1995",
         "chate2004",
+        "hierarchy",
     ]
 
 

@@ -858,7 +858,10 @@ def view_command(
 def reproduce(
     names: Annotated[
         list[str] | None,
-        typer.Argument(help="table1, fig3 ... fig10, or all", show_default=False),
+        typer.Argument(
+            help="table1, fig3 ... fig10, vicsek1995, chate2004, hierarchy, or all",
+            show_default=False,
+        ),
     ] = None,
     quick: Annotated[bool, typer.Option(help="Fewer trials and coarser grids")] = False,
     trials: Annotated[int | None, typer.Option(help="Trials per point (overrides)")] = None,
@@ -887,6 +890,8 @@ def reproduce(
         if workers is not None:
             check_int("workers", workers, minimum=1)
         require("reproduce", "all", "matplotlib")
+        if "hierarchy" in chosen:
+            require("reproduce", "tune", "optuna")
         check_writable("out", out, folder=True)
     except ValueError as exc:
         raise _fail(str(exc)) from None
@@ -1058,7 +1063,6 @@ _TUNE_OBJECTIVES = _tune_objectives()
 
 @app.command("tune")
 def tune_command(
-    kind: Annotated[str, typer.Argument(help="The set-up: align, navigate or avoid")],
     params: Annotated[
         str,
         typer.Option(
@@ -1067,6 +1071,9 @@ def tune_command(
             "H ratios k_h/k_{h+1} in 1.05:20"
         ),
     ],
+    kind: Annotated[
+        str, typer.Argument(help="The set-up: align, navigate or avoid")
+    ] = "align",
     set_: Annotated[
         list[str] | None,
         typer.Option("--set", help="A fixed option KEY=VALUE of the set-up (repeatable)"),

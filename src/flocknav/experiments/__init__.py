@@ -1,4 +1,5 @@
-"""The paper's experiments (docs/model.md section 8.3) and the classic Vicsek ones, each one call.
+"""The paper's experiments (docs/model.md section 8.3), the classic Vicsek ones and the
+hop hierarchy's, each one call.
 
 ``EXPERIMENTS`` maps every name to the function that runs it; every module
 of this folder registers its experiments here, and a test checks that each
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from flocknav.experiments import classic, evolution, flights, radius, table1, weights
+from flocknav.experiments import classic, evolution, flights, hierarchy, radius, table1, weights
 from flocknav.experiments.common import Outcome, Settings, write_outcome
 
 EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
@@ -25,6 +26,8 @@ EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
     # Beyond the paper: the classic Vicsek results (docs/physics.md).
     "vicsek1995": classic.run_vicsek1995,
     "chate2004": classic.run_chate2004,
+    # Beyond the paper: its closing question, deeper hierarchies (docs/model.md 3.1).
+    "hierarchy": hierarchy.run_hierarchy,
 }
 
 

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 from pathlib import Path
 from typing import Any
 
 from flocknav.experiments import table1
 from flocknav.files import atomic
 
-# The experiments beyond the paper (flocknav.experiments.classic).
+# The experiments beyond the paper (flocknav.experiments.classic and .hierarchy).
 CLASSIC = ("vicsek1995", "chate2004")
+BEYOND = (*CLASSIC, "hierarchy")
 
 TITLES = {
     "table1": "Table 1 - model comparison (section 4.1)",
@@ -24,6 +27,7 @@ TITLES = {
     "fig10": "Figure 10 - obstacle avoidance with and without layer regulation (section 4.3.2)",
     "vicsek1995": "Beyond the paper: Vicsek et al. 1995, Fig. 2 (docs/physics.md)",
     "chate2004": "Beyond the paper: Gregoire & Chate 2004, vectorial noise (docs/physics.md)",
+    "hierarchy": "Beyond the paper: does a deeper hierarchy help? (docs/model.md section 3.1)",
 }
 
 
@@ -124,6 +128,8 @@ def _highlights(name: str, s: Any) -> list[str]:
             "systems (L of order 100 and more), beyond what this run covers."
         )
         return [*lines, verdict]
+    if name == "hierarchy":
+        return _hierarchy(s)
     if name == "fig7":
         return [
             f"{k}: {v['clusters']} clusters; {v['aligned_with_alpha']} drones within 0.05 rad "
@@ -147,11 +153,103 @@ def _highlights(name: str, s: Any) -> list[str]:
     return []
 
 
+def _verdict(diff: float, sem: float, better: str, unit: str, base: float) -> str:
+    """Whether a paired difference is measurable (beyond two standard errors)."""
+    if math.isnan(sem) or abs(diff) <= 2 * sem:  # (NaN: too few trials to tell)
+        return f"no measurable difference ({diff:+.1f} ± {sem:.1f} {unit})"
+    helps = diff < 0 if better == "lower" else diff > 0
+    share = f", {100 * abs(diff) / base:.0f} %" if base else ""
+    return f"{'better' if helps else 'worse'} by {abs(diff):.1f} ± {sem:.1f} {unit}{share}"
+
+
+def _hierarchy(s: dict[str, Any]) -> list[str]:
+    from flocknav.experiments.hierarchy import DEPTH, LABELS, MODELS
+
+    tuning = s["tuning"]
+    lines = [
+        f"Every tuned model had the same tuning: Optuna TPE, {tuning['budget']} evaluations of "
+        f"{tuning['trials']} trials on the streams of seed {tuning['seed']}, its weights as "
+        f"ratios k_h / k_(h+1) in [{tuning['ratios'].replace(':', ', ')}] with k_H = 1. The "
+        f"numbers below are fresh trials of seed {s['seed']} ({s['trials']} per model, "
+        f"{s['flights']} flights); differences are paired, ± one standard error; 'measurable' "
+        "means beyond two standard errors.",
+    ]
+
+    def weights(w: list[float]) -> str:
+        return ", ".join(f"{v:.3g}" for v in w)
+
+    parts = [(f"Alignment at N = {n}, mean k_con (a censored trial counts as max_steps)",
+              s["align"][n]["models"], "lower", "steps") for n in s["align"]]  # fmt: skip
+    group = s["informed_group"]
+    parts.append((f"Navigation, followers at the end of the lap (of {group}), weights tuned for "
+                  "followers", s["navigate"]["models"], "higher", "followers"))  # fmt: skip
+    parts.append((f"Navigation with the weights tuned for alignment at N = "
+                  f"{s['align_weights_from']}", s["navigate_align_weights"]["models"], "higher",
+                  "followers"))  # fmt: skip
+    for title, models, better, unit in parts:
+        paper, tuned = models["wvem-paper"], models["wvem-tuned"]
+        rows = [f"{LABELS[m]} ({weights(models[m]['weights'])}): {models[m]['mean']:.1f} ± "
+                f"{models[m]['sem']:.1f}" for m in MODELS]  # fmt: skip
+        lines.append(f"{title}: " + "; ".join(rows) + ".")
+        against_paper = _verdict(
+            tuned["minus_wvem-paper"], tuned["minus_wvem-paper_sem"], better, unit, paper["mean"]
+        )
+        deeper = "; ".join(
+            f"H = {DEPTH[m]}: "
+            + _verdict(
+                models[m]["minus_wvem-tuned"],
+                models[m]["minus_wvem-tuned_sem"],
+                better,
+                unit,
+                tuned["mean"],
+            )
+            for m in ("hops3-tuned", "hops4-tuned")
+        )
+        lines.append(
+            f"Tuning WVEM's weights against the paper's: {against_paper}. A deeper hierarchy "
+            f"against tuned WVEM: {deeper}."
+        )
+    top = float(tuning["ratios"].split(":")[1])
+    steep = sorted(
+        f"{LABELS[m]} (alignment, N = {n})"
+        for n in s["align"]
+        for m in DEPTH
+        if any(
+            a / b >= 0.9 * top for a, b in itertools.pairwise(s["align"][n]["models"][m]["weights"])
+        )
+    )
+    if steep:
+        lines.append(
+            f"A tuned ratio k_h / k_(h+1) came within 10 % of its upper bound {top:g} for "
+            + ", ".join(steep)
+            + ": steeper weights would be at least as fast. The limit of a steep hierarchy is "
+            "a broadcast down the hop tree, each drone copying the drones one hop nearer the "
+            "alpha drone, so that k_con approaches the number of hops across the flock."
+        )
+    if all(v["mean"] >= group - 0.2 for v in s["navigate"]["models"].values()):
+        lines.append(
+            "On the paper's lap every model tuned for followers keeps (almost) all of them: the "
+            "lap has no headroom to tell the hierarchies apart there."
+        )
+    lines.append(
+        "The hop counts are computed centrally, from the whole interaction graph of each "
+        "step, as the paper's layers are; a real swarm would have to relay them (a drone's "
+        "hop is one more than the smallest hop it hears), which takes a step a hop."
+    )
+    return lines
+
+
 def write_report(out: Path, names: list[str], quick: bool) -> Path:
     """Gather the experiments found in ``out`` (in ``names`` order) into report.md."""
     lines = [
         "# flocknav: "
-        + ("the paper reproduced" if set(names) - set(CLASSIC) else "the classic Vicsek results"),
+        + (
+            "the paper reproduced"
+            if set(names) - set(BEYOND)
+            else "the classic Vicsek results"
+            if set(names) <= set(CLASSIC)
+            else "beyond the paper"
+        ),
         "",
         "Variant: "
         + ("quick (fewer trials, coarser grids: a smoke test, not a result)" if quick else "full")
