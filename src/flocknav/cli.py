@@ -1071,9 +1071,7 @@ def tune_command(
             "H ratios k_h/k_{h+1} in 1.05:20"
         ),
     ],
-    kind: Annotated[
-        str, typer.Argument(help="The set-up: align, navigate or avoid")
-    ] = "align",
+    kind: Annotated[str, typer.Argument(help="The set-up: align, navigate or avoid")] = "align",
     set_: Annotated[
         list[str] | None,
         typer.Option("--set", help="A fixed option KEY=VALUE of the set-up (repeatable)"),
