@@ -917,6 +917,29 @@ def reproduce(
     typer.echo(f"report  {report}")
 
 
+_PREVIOUS_SIGTERM: list[Any] = []
+
+
+def _stop_on_sigterm(stopped_by: list[int] | None) -> None:
+    """Make SIGTERM interrupt like SIGINT (KeyboardInterrupt), appending its number to
+    ``stopped_by``; ``None`` puts the previous handler back. (Only the main thread can.)"""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if stopped_by is None:
+        if _PREVIOUS_SIGTERM:
+            signal.signal(signal.SIGTERM, _PREVIOUS_SIGTERM.pop())
+        return
+
+    def stop(signum: int, frame: Any) -> None:
+        stopped_by.append(signum)
+        raise KeyboardInterrupt
+
+    _PREVIOUS_SIGTERM.append(signal.signal(signal.SIGTERM, stop))
+
+
 def _dask_executor(address: str, workers: int | None) -> Any:
     """A concurrent.futures executor on a Dask cluster (``local`` starts a LocalCluster)."""
     require("scheduler", "cluster", "distributed")
@@ -955,7 +978,6 @@ def sweep_command(
     finished chunks: the same command resumes.
     """
     import signal
-    import threading
     import time
 
     from flocknav.sweeps import check_size, load_spec, pending, plan_workers, sweep
@@ -978,17 +1000,10 @@ def sweep_command(
         typer.echo(f"flocknav sweep: {note}", err=True)
     if todo:
         _compile_notice("sweep", (spec.kind,))
-    stopped_by: list[int] = []
-
-    def stop(signum: int, frame: Any) -> None:
-        stopped_by.append(signum)
-        raise KeyboardInterrupt
-
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, stop)
     finished = [spec.chunks - len(todo)]
+    stopped_by: list[int] = []
     try:
+        _stop_on_sigterm(stopped_by)
         with _progress(spec.chunks, "chunks", quiet) as bar:
 
             def progress(done: int, total: int) -> None:
@@ -1011,8 +1026,7 @@ def sweep_command(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        _stop_on_sigterm(None)
         if client is not None:
             client.close()
     failed = int((table["status"] != "ok").sum())
@@ -1146,7 +1160,6 @@ def tune_command(
     resumes.
     """
     import signal
-    import threading
 
     client = None
     try:
@@ -1191,14 +1204,7 @@ def tune_command(
         raise _fail(str(exc)) from None
     _compile_notice("tune", (kind,))
     stopped_by: list[int] = []
-
-    def stop(signum: int, frame: Any) -> None:
-        stopped_by.append(signum)
-        raise KeyboardInterrupt
-
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, stop)
+    _stop_on_sigterm(stopped_by)
     bar = None
     if not quiet and sys.stderr.isatty():
         from tqdm import tqdm
@@ -1234,8 +1240,7 @@ def tune_command(
     finally:
         if bar is not None:
             bar.close()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        _stop_on_sigterm(None)
         if client is not None:
             client.close()
     lines = _tune_report(result, sampler, study)
