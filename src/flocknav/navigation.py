@@ -15,6 +15,7 @@ obstacle take over as alpha drones when layer regulation is on.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -66,6 +67,13 @@ class FlockingParams:
             avoidance heading as its alignment heading).
         informed: number of drones that know the path (drones 0 .. informed-1).
         boundary: ``open`` plane (the paper) or ``periodic`` box of side ``box``.
+        a_max: the dynamics' acceleration bound (docs/realworld.md): a
+            drone's velocity changes by at most a_max dt a step, along the
+            straight line towards the desired velocity (inf: no bound).
+        omega_max: the largest turn of a step, radians in (0, pi] (pi: no bound).
+        dt: the length of a step in seconds (> 0); only a_max dt and the
+            times reported in seconds use it.
+        hazard: the probability, each step, that a live drone fails (in [0, 1]).
     """
 
     agents: int = 15
@@ -88,6 +96,10 @@ class FlockingParams:
     informed: int = 1
     boundary: str = "open"
     box: float | None = None
+    a_max: float = math.inf
+    omega_max: float = math.pi
+    dt: float = 1.0
+    hazard: float = 0.0
 
     def __post_init__(self) -> None:
         check_int("agents", self.agents, minimum=1)
@@ -119,6 +131,12 @@ class FlockingParams:
             check_length("box", self.box)
         elif self.box is not None:
             raise ValueError(f"box: got {self.box}, the open plane has no box (boundary 'open')")
+        a_max = self.a_max
+        if not isinstance(a_max, numbers.Real) or isinstance(a_max, bool) or not float(a_max) > 0.0:
+            raise ValueError(f"a_max: got {a_max!r}, must be a number > 0 (inf: no bound)")
+        check_real("omega_max", self.omega_max, gt=0.0, le=math.pi)
+        check_real("dt", self.dt, gt=0.0)
+        check_real("hazard", self.hazard, ge=0.0, le=1.0)
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type == "float" or (f.type == "float | None" and value is not None):
@@ -138,6 +156,11 @@ class FlockingParams:
     def alignment_radius(self) -> float:
         return self.radius if self.r_align is None else self.r_align
 
+    @property
+    def limited(self) -> bool:
+        """Whether the dynamics bound the velocity change or the turn of a step."""
+        return self.a_max < math.inf or self.omega_max < math.pi
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -155,6 +178,11 @@ class Scenario:
             open one when > 0); 0 flies ``max_steps`` steps.
         safety: two drones closer than this count as a collision.
         t_dis: Dis (eq. 24) averages the last ``t_dis`` steps.
+        failures: ``(drone, step)`` pairs (docs/realworld.md): that drone
+            fails at that step (0 .. max_steps), and from then on neither
+            moves nor broadcasts; also ``"3:100,5:200"``.
+        swarm_metrics: measure the cohesion, the connectivity and the closest
+            pair at every step (:class:`FlightSeries`).
     """
 
     path: Path = field(default_factory=rectangle)
@@ -166,6 +194,8 @@ class Scenario:
     laps: int = 1
     safety: float = 0.1
     t_dis: int = 20
+    failures: tuple[tuple[int, int], ...] = ()
+    swarm_metrics: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.path, ConstantHeading | Waypoints):
@@ -193,6 +223,9 @@ class Scenario:
         check_int("laps", self.laps, minimum=0)
         check_length("safety", self.safety, zero=True)
         check_int("t_dis", self.t_dis, minimum=1)
+        object.__setattr__(self, "failures", check_failures(self.failures, self.max_steps))
+        if not isinstance(self.swarm_metrics, bool):
+            raise ValueError(f"swarm_metrics: got {self.swarm_metrics!r}, must be true or false")
         for k, o in enumerate(obstacles):
             if _region_overlaps(region, o):
                 raise ValueError(
@@ -208,6 +241,84 @@ class Scenario:
         (The flight also stops at the end of its path: ``laps``.)
         """
         return RunParams(threshold=None, max_steps=self.max_steps, record_every=record_every)
+
+
+def parse_failures(text: str) -> tuple[tuple[int, int], ...]:
+    """``"3:100,5:200"`` as ``((3, 100), (5, 200))`` (drone 3 fails at step 100, ...).
+
+    >>> parse_failures("3:100, 5:200")
+    ((3, 100), (5, 200))
+    """
+    pairs = []
+    for part in text.split(","):
+        if not part.strip():
+            continue
+        drone, sep, step = part.partition(":")
+        try:
+            if not sep:
+                raise ValueError
+            pairs.append((int(drone), int(step)))
+        except ValueError:
+            raise ValueError(
+                f"failures: got {text!r}, must be DRONE:STEP pairs separated by commas "
+                "(e.g. 3:100,5:200)"
+            ) from None
+    return tuple(pairs)
+
+
+def check_failures(failures: Any, max_steps: int) -> tuple[tuple[int, int], ...]:
+    """The failure schedule as ``(drone, step)`` int pairs, each step in ``[0, max_steps]``."""
+    if isinstance(failures, str):
+        failures = parse_failures(failures)
+    try:
+        pairs = [tuple(pair) for pair in failures]
+    except TypeError:
+        raise ValueError(f"failures: got {failures!r}, must be (drone, step) pairs") from None
+    seen: set[int] = set()
+    out = []
+    for pair in pairs:
+        if len(pair) != 2:
+            raise ValueError(f"failures: got {pair!r}, must be a (drone, step) pair")
+        drone, step = pair
+        check_int("failures: drone", drone, minimum=0)
+        if not isinstance(step, numbers.Integral) or isinstance(step, bool):
+            raise ValueError(f"failures: step of drone {drone}: got {step!r}, must be an integer")
+        if not 0 <= int(step) <= max_steps:
+            raise ValueError(
+                f"failures: step of drone {drone}: got {step}, must be from 0 to max_steps "
+                f"({max_steps})"
+            )
+        if drone in seen:
+            raise ValueError(f"failures: drone {drone} is listed twice, must fail once")
+        seen.add(int(drone))
+        out.append((int(drone), int(step)))
+    return tuple(out)
+
+
+def check_faults(params: FlockingParams, scenario: Scenario) -> None:
+    """Refuse a failure schedule naming a drone the flock does not have."""
+    for drone, _ in scenario.failures:
+        if drone >= params.agents:
+            raise ValueError(
+                f"failures: drone {drone} is out of range, must be from 0 to agents - 1 "
+                f"({params.agents - 1})"
+            )
+
+
+def fail_informed(
+    params: FlockingParams, scenario: Scenario, step: int
+) -> tuple[tuple[int, int], ...]:
+    """The scenario's failures plus the informed drones' (0 .. informed-1) at ``step``."""
+    check_int("fail_informed_at", step, minimum=0)
+    if params.informed == 0:
+        raise ValueError(
+            f"fail_informed_at: got {step}, but there is no informed drone (informed = 0)"
+        )
+    if step > scenario.max_steps:
+        raise ValueError(
+            f"fail_informed_at: got {step}, must be from 0 to max_steps ({scenario.max_steps})"
+        )
+    return (*scenario.failures, *((d, step) for d in range(params.informed)))
 
 
 def _region_overlaps(region: tuple[float, ...], o: Obstacle) -> bool:
@@ -266,7 +377,16 @@ class FlightSeries:
         consistency, polarisation: float64 (K,), Deg (eq. 20-22; the
             reference is a constant heading, or for waypoints the flock's
             circular mean) and the polarisation, when the run control asked
-            for them (``record_series``); else None.
+            for them (``record_series``); else None. They count every drone,
+            a failed one with the heading it had when it failed.
+        alive: int64 (K,), the drones that have not failed (docs/realworld.md);
+            None where the series was made without it.
+        cohesion, connectivity, separation: float64 (K,), with the
+            scenario's ``swarm_metrics`` (else None), over the live drones:
+            their mean distance to their centroid, the fraction of them in
+            the largest connected component of the interaction graph
+            (0 < d <= r), and the smallest distance of two of them (pairs
+            within max(r, r_align, r_att, safety); inf if none).
     """
 
     layer_counts: np.ndarray
@@ -275,6 +395,10 @@ class FlightSeries:
     obstacle_distance: np.ndarray
     consistency: np.ndarray | None = None
     polarisation: np.ndarray | None = None
+    alive: np.ndarray | None = None
+    cohesion: np.ndarray | None = None
+    connectivity: np.ndarray | None = None
+    separation: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -286,20 +410,30 @@ class FlightState:
             each drone's velocity.
         target, arrivals: int64 (N,), each informed drone's current waypoint
             and how many waypoints it has reached (zeros at the start).
+        velocities: float64 (N, 2), each drone's velocity at this step, which
+            the dynamics' bounds start from (docs/realworld.md); None:
+            min(v0, v_max) along its heading.
+        failed: bool (N,), the drones that have failed (None: none).
     """
 
     positions: np.ndarray
     headings: np.ndarray
     target: np.ndarray
     arrivals: np.ndarray
+    velocities: np.ndarray | None = None
+    failed: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = self.headings.shape[0]
-        for name, want in (("positions", (n, 2)), ("target", (n,)), ("arrivals", (n,))):
+        shapes = [("positions", (n, 2)), ("target", (n,)), ("arrivals", (n,))]
+        shapes += [(name, want) for name, want in (("velocities", (n, 2)), ("failed", (n,)))
+                   if getattr(self, name) is not None]  # fmt: skip
+        for name, want in shapes:
             got = np.shape(getattr(self, name))
             if got != want:
                 raise ValueError(f"{name}: got shape {got}, must be {want} for {n} drones")
-        for name in ("positions", "headings"):
+        floats = ("positions", "headings", "velocities")
+        for name in (f for f in floats if getattr(self, f) is not None):
             values = np.asarray(getattr(self, name), dtype=float)
             if not np.isfinite(values).all():
                 raise ValueError(f"{name}: got a NaN or infinite value, must be finite")
@@ -309,8 +443,14 @@ class FlightState:
             if values.dtype.kind not in "iu" or (values < 0).any():
                 raise ValueError(f"{name}: got {values!r}, must be integers >= 0")
             object.__setattr__(self, name, values.astype(np.int64))
-        for name in ("positions", "headings", "target", "arrivals"):
-            getattr(self, name).setflags(write=False)
+        if self.failed is not None:
+            failed = np.asarray(self.failed)
+            if failed.dtype != np.bool_:
+                raise ValueError(f"failed: got dtype {failed.dtype}, must be bool")
+            object.__setattr__(self, "failed", failed.copy())
+        for name in ("positions", "headings", "target", "arrivals", "velocities", "failed"):
+            if getattr(self, name) is not None:
+                getattr(self, name).setflags(write=False)
 
     @property
     def agents(self) -> int:
@@ -332,12 +472,24 @@ class FlightResult:
         closest_approach: per obstacle, the minimum signed distance of any
             drone over the run (> 0: nobody reached it).
         obstacle_collisions: drone moves that ended inside (or crossed) an obstacle.
-        drone_collisions: pair-steps with two drones closer than ``safety``.
-        min_distance: the smallest distance between two drones over the run
-            (pairs within max(r, r_align, r_att, safety); inf if none came closer).
+        drone_collisions: pair-steps with two live drones closer than ``safety``.
+        min_distance: the smallest distance between two live drones over the
+            run (pairs within max(r, r_align, r_att, safety); inf if none came
+            closer).
         positions, headings: the final state, (N, 2) and (N,).
         series: per-step measurements; recording: snapshots when asked for.
         final: the final state with the path bookkeeping, to fly on from.
+        failed: drones failed by the end (docs/realworld.md).
+        failed_collisions: pair-steps with a live drone closer than
+            ``safety`` to a failed one.
+        cohesion, connectivity: with the scenario's ``swarm_metrics`` (else
+            NaN), at the last step, over the live drones: the mean distance
+            to their centroid and the fraction of them in the largest
+            connected component of the interaction graph (0 < d <= r; NaN
+            when none is live). See :class:`FlightSeries`.
+        cohesion_mean, connectivity_min: the mean cohesion and the lowest
+            connectivity over the steps (NaN without ``swarm_metrics``).
+        fail_step: int64 (N,), the step each drone failed at (-1: never).
     """
 
     trial: int
@@ -355,11 +507,20 @@ class FlightResult:
     series: FlightSeries
     recording: Recording | None = None
     final: FlightState | None = None
+    failed: int = 0
+    failed_collisions: int = 0
+    cohesion: float = math.nan
+    connectivity: float = math.nan
+    cohesion_mean: float = math.nan
+    connectivity_min: float = math.nan
+    fail_step: np.ndarray | None = None
 
     # The fields that make a flight's row in every table; their types give the
     # columns' types (per-obstacle results are added as dis_k, closest_approach_k).
     OUTCOME: ClassVar[tuple[str, ...]] = (
         "steps", "followers", "min_distance", "drone_collisions", "obstacle_collisions",
+        "failed", "failed_collisions", "cohesion", "connectivity", "cohesion_mean",
+        "connectivity_min",
     )  # fmt: skip
 
     def outcome(self) -> dict[str, Any]:
@@ -393,13 +554,26 @@ def initial_flock(
 
 
 def _component(
-    positions: np.ndarray, radius: float, box: float | None, roots: np.ndarray
+    positions: np.ndarray,
+    radius: float,
+    box: float | None,
+    roots: np.ndarray,
+    live: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The drones connected to any of ``roots`` through links of length <= radius."""
+    """The drones connected to any of ``roots`` through links of length <= radius.
+
+    Failed drones (not ``live``) are in no component and lead nobody.
+    """
     from flocknav.neighbours import components, neighbours
 
-    label = components(*neighbours(positions, radius, box))
-    return np.isin(label, label[roots])
+    if live is None:
+        label = components(*neighbours(positions, radius, box))
+        return np.isin(label, label[roots])
+    label = np.full(positions.shape[0], -1, np.int64)
+    if live.any():
+        label[live] = components(*neighbours(positions[live], radius, box))
+    following: np.ndarray = np.isin(label, label[roots & live]) & live
+    return following
 
 
 def flight_run(scenario: Scenario, run: RunParams | None, record_every: int) -> RunParams:
@@ -453,16 +627,29 @@ def run_flight(
     n = params.agents
     knows = np.arange(n) < params.informed
     flown = fly(params, scenario, state, rng, run)
-    final, last, deg, phi, counts, waypoint, track, mean_distance, closest, totals, snaps = flown
+    final, last, deg, phi, counts, waypoint, track, mean_distance, closest, totals, snaps = flown[
+        :11
+    ]
+    extra: dict[str, Any] = flown[11]
     m = len(scenario.obstacles)
     end = last + 1
-    following = _component(final.positions, params.radius, params.box, knows)
+    fail_step = extra["fail_step"]
+    live = None if final.failed is None else ~final.failed
+    if live is None:  # (the plain flight's call, as benchmarks/bench_engine.py replaces it)
+        following = _component(final.positions, params.radius, params.box, knows)
+    else:
+        following = _component(final.positions, params.radius, params.box, knows, live)
     dis = tuple(float(v) for v in mean_distance[max(0, end - scenario.t_dis) : end].mean(axis=0))
     recording = Recording.from_buffers(snaps, run.record_every, last, flags=True)
+    steps = np.arange(end)
+    alive = n - ((fail_step >= 0)[None, :] & (fail_step[None, :] <= steps[:, None])).sum(axis=1)
+    swarm = extra["swarm"]
     series = FlightSeries(
         counts[:end], waypoint[:end], track[:end], mean_distance[:end],
         deg[:end] if run.record_series else None, phi[:end] if run.record_series else None,
+        alive.astype(np.int64), *(None if a is None else a[:end] for a in swarm),
     )  # fmt: skip
+    cohesion, connectivity = series.cohesion, series.connectivity
     return FlightResult(
         trial=trial,
         seed=seed,
@@ -479,7 +666,21 @@ def run_flight(
         series=series,
         recording=recording,
         final=final,
-    )
+        failed=int((fail_step >= 0).sum()),
+        failed_collisions=int(extra["wrecks"]),
+        cohesion=math.nan if cohesion is None else float(cohesion[-1]),
+        connectivity=math.nan if connectivity is None else float(connectivity[-1]),
+        cohesion_mean=_mean(cohesion),
+        connectivity_min=math.nan if connectivity is None else float(np.min(connectivity)),
+        fail_step=fail_step,
+    )  # fmt: skip
+
+
+def _mean(values: np.ndarray | None) -> float:
+    """The mean of the finite values (NaN if there are none)."""
+    if values is None or not np.isfinite(values).any():
+        return math.nan
+    return float(values[np.isfinite(values)].mean())
 
 
 def start_state(
@@ -502,6 +703,51 @@ def check_flight_state(params: FlockingParams, state: FlightState) -> None:
     check_given(FlightState, params, state)
 
 
+def _conditions(
+    params: FlockingParams,
+    scenario: Scenario,
+    state: FlightState,
+    k_cap: int,
+    force: bool = False,
+) -> tuple[Any, ...] | None:
+    """The engine's ``real`` record (docs/realworld.md), or None when every condition is off.
+
+    None compiles the plain flight (bit for bit the flight of docs/model.md).
+    ``force`` (for tests) gives the record anyway, with a fault schedule of
+    no failure: every stage of the conditions then runs.
+    """
+    if not (
+        force
+        or params.limited
+        or params.hazard > 0.0
+        or scenario.failures
+        or scenario.swarm_metrics
+        or (state.failed is not None and state.failed.any())
+    ):
+        return None
+    from flocknav.kernels import engine
+
+    n = params.agents
+    if state.velocities is not None:
+        vel = np.array(state.velocities, dtype=float)
+    else:
+        cap = min(params.speed, params.v_max)
+        vel = cap * np.column_stack([np.cos(state.headings), np.sin(state.headings)])
+    faults = force or params.hazard > 0.0 or bool(scenario.failures) or state.failed is not None
+    fail_at = np.full(n if faults else 0, engine.NEVER, np.int64)
+    for drone, step in scenario.failures:
+        fail_at[drone] = step
+    if state.failed is not None:
+        fail_at[state.failed] = 0
+    series = k_cap if scenario.swarm_metrics else 0
+    return (
+        (params.a_max * params.dt, params.omega_max, np.ascontiguousarray(vel[:, 0]),
+         np.ascontiguousarray(vel[:, 1])),
+        (fail_at, params.hazard, np.zeros(1)),
+        (np.full(series, math.nan), np.full(series, math.nan), np.full(series, math.inf)),
+    )  # fmt: skip
+
+
 def fly(
     params: FlockingParams,
     scenario: Scenario,
@@ -512,11 +758,16 @@ def fly(
     """Run a flight on the engine from ``state`` until ``run`` or the path stops it.
 
     Returns ``(final, last, deg, phi, counts, waypoint, track, mean_distance,
-    closest, totals, snapshots)``: the final :class:`FlightState`, the last
-    step, and the engine's measurement arrays (see ``kernels.engine.run``).
+    closest, totals, snapshots, extra)``: the final :class:`FlightState`, the
+    last step, the engine's measurement arrays (see ``kernels.engine.run``),
+    and the real-world conditions' results (docs/realworld.md): ``extra``
+    holds ``fail_step`` (int64 (N,), -1: never), ``wrecks`` (pair-steps near
+    a failed drone) and ``swarm`` (cohesion, connectivity and separation
+    per step, or Nones).
     """
     from flocknav.kernels import engine
 
+    check_faults(params, scenario)
     n = params.agents
     x = state.positions[:, 0].copy()
     y = state.positions[:, 1].copy()
@@ -555,6 +806,7 @@ def fly(
     )  # fmt: skip
     weights = np.array(layer_weights(*params.weights))
     demanded = np.full(n, 0.0 if math.isnan(heading) else heading)
+    real = _conditions(params, scenario, state, k_cap)
     last, _ = engine.run(
         (x, y, theta, knows, demanded, target, arrivals),
         (engine.FLOCKING, engine.SYNCHRONOUS, box, params.radius, params.speed, params.noise,
@@ -565,10 +817,26 @@ def fly(
         rng,
         (deg, phi, counts, waypoint, track, mean_distance, closest, totals),
         tuple(snaps),
+        real,
     )  # fmt: skip
-    final = FlightState(np.column_stack([x, y]), theta, target, arrivals)
+    extra: dict[str, Any] = {"fail_step": np.full(n, -1, np.int64), "wrecks": 0.0,
+                             "swarm": (None, None, None)}  # fmt: skip
+    velocities = failed = None
+    if real is not None:
+        (_, _, vel_x, vel_y), (fail_at, _, wrecks), swarm = real
+        if fail_at.shape[0]:
+            failed = fail_at <= last
+            extra["fail_step"] = np.where(failed, fail_at, -1)
+        if params.limited:
+            velocities = np.column_stack([vel_x, vel_y])
+            if failed is not None:
+                velocities[failed] = 0.0
+        extra["wrecks"] = float(wrecks[0])
+        if scenario.swarm_metrics:
+            extra["swarm"] = swarm
+    final = FlightState(np.column_stack([x, y]), theta, target, arrivals, velocities, failed)
     return (final, int(last), deg, phi, counts, waypoint, track, mean_distance, closest, totals,
-            snaps)  # fmt: skip
+            snaps, extra)  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -593,7 +861,13 @@ class Flights:
             "followers_max": int(followers.max()),
             "min_distance": min(r.min_distance for r in self.results),
             "drone_collisions": sum(r.drone_collisions for r in self.results),
-        }
+            "failed": sum(r.failed for r in self.results),
+            "failed_collisions": sum(r.failed_collisions for r in self.results),
+            "cohesion_mean": float(np.nanmean([r.cohesion for r in self.results]))
+            if any(np.isfinite(r.cohesion) for r in self.results) else math.nan,
+            "connectivity_mean": float(np.nanmean([r.connectivity for r in self.results]))
+            if any(np.isfinite(r.connectivity) for r in self.results) else math.nan,
+        }  # fmt: skip
         if self.scenario.obstacles:
             out["dis_mean"] = float(np.mean([r.dis[0] for r in self.results]))
             out["closest_approach_min"] = min(r.closest_approach[0] for r in self.results)

@@ -219,6 +219,22 @@ OPTIONS: tuple[Option, ...] = (
     Option("informed", int, "Drones that know the path", FLIGHTS, "FlockingParams.informed"),
     Option("regulation", bool, "Layer regulation", FLIGHTS, "FlockingParams.regulation",
            flag="--regulation/--no-regulation"),
+    # navigate and avoid: real-world conditions (docs/realworld.md)
+    Option("a_max", float, "Acceleration bound: |v(k+1) - v(k)| <= a_max dt a step (inf: none)",
+           FLIGHTS, "FlockingParams.a_max"),
+    Option("omega_max", float, "Largest turn of a step, radians in (0, pi] (pi: none)", FLIGHTS,
+           "FlockingParams.omega_max", shown="pi"),
+    Option("dt", float, "Step length in seconds (for a_max dt and times)", FLIGHTS,
+           "FlockingParams.dt"),
+    Option("hazard", float, "Per-step probability that a live drone fails", FLIGHTS,
+           "FlockingParams.hazard"),
+    Option("failures", str, "Drones that fail: DRONE:STEP pairs, separated by commas", FLIGHTS,
+           "Scenario.failures", shown="none"),
+    Option("fail_informed_at", int, "The informed drones fail at this step", FLIGHTS,
+           "Scenario.failures", shown="never"),
+    Option("swarm_metrics", bool, "Measure cohesion, connectivity and the closest pair every "
+           "step", FLIGHTS, "Scenario.swarm_metrics", _scenario("navigate", "swarm_metrics"),
+           flag="--swarm-metrics/--no-swarm-metrics"),
     # the scenarios
     Option("width", float, "Rectangle width", ("navigate",), "rectangle(width)",
            _rectangle("width")),

@@ -30,7 +30,7 @@ KEYS["order"] = {k: float if k in ("noise", "density") else t
                  for k, t in options.keys("order").items()}  # fmt: skip
 _ORDER_RUN_KEYS = ("transient", "steps", "every")
 _RUN_KEYS = ("threshold", "patience", "max_steps")
-_SCENARIO_KEYS = ("max_steps", "safety", "laps", "t_dis")
+_SCENARIO_KEYS = ("max_steps", "safety", "laps", "t_dis", "swarm_metrics")
 
 
 def check_keys(kind: str, values: dict[str, Any], where: str) -> None:
@@ -115,4 +115,16 @@ def _flight(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
         obstacle = wall(x, detection=detection, heading=heading)
         scenario = replace(avoidance_scenario(), obstacles=(obstacle,))
     scenario = replace(scenario, **{k: values.pop(k) for k in _SCENARIO_KEYS if k in values})
-    return FlockingParams(**values), scenario
+    failures = values.pop("failures", None)
+    informed_at = values.pop("fail_informed_at", None)
+    params = FlockingParams(**values)
+    if failures is not None:
+        scenario = replace(scenario, failures=failures)
+    if informed_at is not None:
+        from flocknav.navigation import fail_informed
+
+        scenario = replace(scenario, failures=fail_informed(params, scenario, informed_at))
+    from flocknav.navigation import check_faults
+
+    check_faults(params, scenario)
+    return params, scenario

@@ -27,6 +27,26 @@ one state, kept sorted by cell (rows ``X, Y, U, V, TH`` of
 
 Stages a configuration does not use cost nothing: no obstacles, no path, no
 series (zero-length arrays switch an output off).
+
+**Real-world conditions** (docs/realworld.md; flights only) come as one more,
+optional record, ``real``. Left out (None), numba compiles the loop without
+them: the plain flight is the one above, bit for bit and as fast. Given:
+
+* **dynamics**: after stage 8, a drone's new velocity is clamped to within
+  ``dv_max`` (= a_max dt) of its previous velocity along the straight line
+  from it to the desired one, then turned back (at the same speed) to within
+  ``omega_max`` of the previous velocity's direction (of the heading, where
+  the previous velocity is 0); alpha drones too;
+* **faults**: a drone fails at step ``fail_at[i]`` (by label): from that step
+  on it is masked out of every neighbour stage (layers, the pair sums: its
+  position reads as +inf there, like the band's pads), it neither moves nor
+  turns, and each step the pairs of a live drone and a failed one closer
+  than ``safety`` are counted. With ``hazard > 0``, every live drone draws
+  one uniform in stage 7 (after the noise, in label order) and fails at the
+  next step when the draw is < hazard;
+* **swarm metrics** of every step (each off when of length 0): cohesion,
+  the fraction of live drones in the largest component of the interaction
+  graph, and the closest live pair within reach.
 """
 
 from __future__ import annotations
@@ -48,7 +68,20 @@ from flocknav.kernels.alignment import (
     sequential_sweep,
     synchronous_sums,
 )
-from flocknav.kernels.flocking import CA, CLOSE, FX, FY, NSUM, SA, ZERO, all_sums, cross_track
+from flocknav.kernels.flocking import (
+    CA,
+    CLOSE,
+    FX,
+    FY,
+    NSUM,
+    SA,
+    ZERO,
+    all_sums,
+    cross_track,
+    largest_component,
+    live_cohesion,
+    wreck_pairs,
+)
 from flocknav.kernels.grid import grid_shape, is_small_box, minimum_image, wrap_coordinate
 from flocknav.kernels.obstacles import avoidance_heading, crosses, signed_distance
 from flocknav.kernels.stages import (
@@ -64,9 +97,12 @@ from flocknav.kernels.stages import (
     turn,
 )
 
-__all__ = ["ANGULAR", "FLOCKING", "NOISE_MODELS", "SEQUENTIAL", "SYNCHRONOUS", "VECTORIAL",
-           "VECTORIAL_UNIT", "VICSEK", "no_flight_measures", "no_obstacles", "no_path",
-           "no_series", "run"]  # fmt: skip
+__all__ = ["ANGULAR", "FLOCKING", "NEVER", "NOISE_MODELS", "SEQUENTIAL", "SYNCHRONOUS",
+           "VECTORIAL", "VECTORIAL_UNIT", "VICSEK", "bounded_velocity", "no_flight_measures",
+           "no_obstacles", "no_path", "no_series", "run"]  # fmt: skip
+
+# ``fail_at`` of a drone that never fails.
+NEVER = 2**62
 
 # The noise models by name (AlignmentParams.noise_model).
 NOISE_MODELS = {"angular": ANGULAR, "vectorial": VECTORIAL, "vectorial-unit": VECTORIAL_UNIT}
@@ -100,7 +136,7 @@ def no_flight_measures() -> tuple[np.ndarray, ...]:
 
 
 @njit(cache=True, nogil=True)
-def run(drones, model, path, obstacles, control, rng, measures, snapshots):
+def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=None):
     """Run one trial or flight in place; returns ``(last_step, k_con)``.
 
     The inputs come as seven records (tuples), plus the noise generator:
@@ -160,6 +196,21 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         positions, headings, layers (int8) and scenario flags s_i (int8,
         1 informed + 2 detecting; off when of length 0), each (max_steps //
         every + 1, N).
+    real (FLOCKING only; None: none of these): ``((dv_max, omega_max, vel_x,
+        vel_y), (fail_at, hazard, wrecks), (cohesion, connectivity,
+        separation))``. dv_max: the largest velocity change of a step (a_max
+        dt; inf: none); omega_max: the largest turn of a step (pi: none);
+        vel_x, vel_y: float64 (N,), each drone's velocity at step 0,
+        overwritten with the last step's. fail_at: int64 (N,), the step each
+        drone fails at (larger than any step: never; length 0: no faults),
+        updated in place by the hazard; hazard: the per-step failure
+        probability; wrecks: float64 (1,), gets the pair-steps of a live and
+        a failed drone closer than ``safety``. cohesion, connectivity,
+        separation: float64 (K,) per step (each off when of length 0): the
+        live drones' mean distance to their centroid (per axis the circular
+        mean in a periodic box), the fraction of them in the largest
+        component of the interaction graph (0 < d <= radius), and the
+        smallest distance of two live drones within reach (inf if none).
     """
     x, y, theta, informed, demanded, target, arrivals = drones
     velocity, update, box, radius, speed, noise, weights, coefficients, regulation = model[:9]
@@ -172,6 +223,35 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
     n = x.shape[0]
     m_obs = ob_kind.shape[0]
     flocking = velocity == FLOCKING
+    # Real-world conditions: all off unless ``real`` is given (then compiled apart).
+    dv_max = math.inf
+    omega_max = math.pi
+    vel_x = np.zeros(0)
+    vel_y = np.zeros(0)
+    fail_at = np.zeros(0, np.int64)
+    hazard = 0.0
+    wrecks = np.zeros(1)
+    coh_out = np.zeros(0)
+    con_out = np.zeros(0)
+    sep_out = np.zeros(0)
+    if real is not None:
+        dynamics, faults_in, swarm_out = real
+        dv_max, omega_max, vel_x, vel_y = dynamics
+        fail_at, hazard, wrecks = faults_in
+        coh_out, con_out, sep_out = swarm_out
+    limited = flocking and (dv_max < math.inf or omega_max < math.pi)
+    turning = omega_max < math.pi
+    cos_om = math.cos(omega_max)
+    sin_om = math.sin(omega_max)
+    faults = flocking and fail_at.shape[0] > 0
+    record_coh = coh_out.shape[0] > 0
+    record_con = con_out.shape[0] > 0
+    record_sep = sep_out.shape[0] > 0
+    gone = np.zeros(n if faults else 0, np.bool_)  # by sorted position: failed by step k
+    hold = np.empty(n if faults else 0)
+    label = np.empty(n if record_con else 0, np.int64)
+    n_gone = 0
+    wreck_pairs_seen = 0.0
     hops = weights.shape[0] - 2  # H: weights are [unused, k_0, ..., k_H]
     sequential = not flocking and update == SEQUENTIAL
     if flocking:  # (the noise variants are the alignment models')
@@ -281,6 +361,15 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         py = st[Y]
         u = st[U]
         v = st[V]
+        # Faults: the drones failed by step k.
+        if faults:
+            n_gone = 0
+            for p in range(n):
+                g = fail_at[ids[p]] <= k
+                gone[p] = g
+                if g:
+                    n_gone += 1
+        masked = n_gone > 0
         # 2. Scenario flags and regulation.
         if m_obs > 0:
             distance_sum[:] = 0.0
@@ -298,10 +387,16 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                             ob_kind[mo], ob_geom[mo], ob_fixed[mo], px[p], py[p], u[p], v[p]
                         )
                 regulated[p] = kn[p] or (regulation and detects[p])
-        alpha = regulated if m_obs > 0 else kn  # the alpha drones of this step
+                if masked and gone[p]:  # a failed drone detects nothing and leads nobody
+                    detects[p] = False
+                    regulated[p] = False
+        elif masked:
+            for p in range(n):
+                regulated[p] = kn[p] and not gone[p]
+        alpha = regulated if m_obs > 0 or masked else kn  # the alpha drones of this step
         # 3. Path: the informed drones' demanded headings (docs/model.md section 6.1).
         for p in range(n):
-            if not kn[p]:
+            if not kn[p] or (masked and gone[p]):
                 continue
             i = ids[p]
             if p_count == 0:
@@ -326,8 +421,17 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
             for p in range(n):
                 if detects[p] and alpha[p]:
                     dem[p] = avoid[p]  # avoidance outranks navigation (eq. 15)
-        # 4. Layers.
+        # 4. Layers (failed drones masked out: no one reaches them).
+        if masked:
+            for p in range(n):
+                if gone[p]:
+                    hold[p] = px[p]
+                    px[p] = math.inf
         n_alpha = layers(st, alpha, layer, box, radius, hops, grid, start, brute, runs, queue)
+        if masked:
+            for p in range(n):
+                if gone[p]:
+                    px[p] = hold[p]
         # 5. Measurements of step k.
         deg = 0.0
         if stop_on_deg or record_deg:
@@ -341,7 +445,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
             phi_out[k] = heading_sum(st)[2] / n
         if counts.shape[0] > 0:
             for p in range(n):
-                counts[k, layer[p] - 1] += 1
+                if not (masked and gone[p]):  # failed drones are in no layer
+                    counts[k, layer[p] - 1] += 1
         if waypoint.shape[0] > 0:
             cxs = 0.0
             cys = 0.0
@@ -370,13 +475,39 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                 w = weights[layer[p]]
                 wu[p] = w * u[p]
                 wv[p] = w * v[p]
-            best2 = all_sums(
-                st, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, sums
-            )
+            if masked:
+                for p in range(n):
+                    if gone[p]:
+                        hold[p] = px[p]
+                        px[p] = math.inf
+            step2 = all_sums(
+                st, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2,
+                math.inf if record_sep else best2, sums,
+            )  # fmt: skip
             for p in range(n):
+                if masked and gone[p]:
+                    continue
                 close_pairs += 0.5 * (sums[CLOSE, p] - self_close)  # each pair seen from both ends
                 if sums[ZERO, p] > 1.0:  # another drone at the same point
-                    best2 = 0.0
+                    step2 = 0.0
+            best2 = min(best2, step2)
+            if masked:
+                for p in range(n):
+                    if gone[p]:
+                        px[p] = hold[p]
+                if s2 > 0.0:
+                    wreck_pairs_seen += wreck_pairs(st, gone, box, s2, grid, start, brute, runs)
+            if record_sep:
+                sep_out[k] = math.sqrt(step2)
+            if record_coh:
+                coh_out[k] = live_cohesion(st, gone, box)
+            if record_con:
+                con_out[k] = (
+                    largest_component(st, gone, box, radius, grid, start, brute, runs, label, queue)
+                    / (n - n_gone)
+                    if n_gone < n
+                    else math.nan
+                )
         # 6. Stop.
         if stop_on_deg:
             if deg >= threshold:
@@ -398,6 +529,10 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         if noisy:
             for i in range(n):
                 draws[i] = rng.uniform(lo_draw, hi_draw)
+        if hazard > 0.0:  # each live drone fails at the next step with probability hazard
+            for i in range(n):
+                if fail_at[i] > k and rng.uniform(0.0, 1.0) < hazard:
+                    fail_at[i] = k + 1
         # 8. Velocity.
         if sequential:
             for p in range(n):
@@ -449,6 +584,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                 continue
         cap = min(speed, v_max)
         for p in range(n):
+            if masked and gone[p]:  # a failed drone neither moves nor turns
+                continue
             draw = draws[ids[p]] if noisy else 0.0
             if alpha[p]:  # flies its demanded heading at v0 (capped at v_max)
                 a, b, th = alpha_heading(dem[p], noise_model, noise, draw)
@@ -497,6 +634,24 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
                     a = u[p]
                     b = v[p]
                     th = st[TH, p]
+            if limited:  # dynamics: the velocity change and the turn of a step bounded
+                i = ids[p]
+                vx, vy, changed = bounded_velocity(
+                    vx, vy, vel_x[i], vel_y[i], u[p], v[p], dv_max, turning, omega_max,
+                    cos_om, sin_om,
+                )  # fmt: skip
+                if changed:
+                    norm = math.hypot(vx, vy)
+                    if norm > 0.0:
+                        a = vx / norm
+                        b = vy / norm
+                        th = math.nan
+                    else:
+                        a = u[p]
+                        b = v[p]
+                        th = st[TH, p]
+                vel_x[i] = vx
+                vel_y[i] = vy
             # 9. Move (every sum was taken before: the update stays synchronous).
             xn = px[p] + vx
             yn = py[p] + vy
@@ -521,4 +676,41 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots):
         totals[0] = math.sqrt(best2)
         totals[1] = close_pairs
         totals[2] = hits
+    wrecks[0] = wreck_pairs_seen
     return k, k_con
+
+
+@njit(cache=True, nogil=True)
+def bounded_velocity(vx, vy, ox, oy, hu, hv, dv_max, turning, omega_max, cos_om, sin_om):
+    """The desired velocity ``(vx, vy)`` within the dynamics' bounds; ``(vx, vy, changed)``.
+
+    ``(ox, oy)`` is the previous velocity and ``(hu, hv)`` the unit heading
+    (the direction the turn is measured from where the previous velocity is
+    0). First ``|v - o| <= dv_max``: the velocity moves from ``o`` towards
+    the desired one along the straight line, at most ``dv_max``; then a turn
+    of more than ``omega_max`` from the previous direction is cut to
+    ``omega_max`` (counter-clockwise when exactly opposite), at the same
+    speed. Turning back towards ``o`` at the same speed only brings the
+    velocity closer to ``o``: both bounds hold.
+    """
+    changed = False
+    ex = vx - ox
+    ey = vy - oy
+    e = math.hypot(ex, ey)
+    if e > dv_max:
+        f = dv_max / e
+        vx = ox + ex * f
+        vy = oy + ey * f
+        changed = True
+    if turning:
+        o = math.hypot(ox, oy)
+        ru, rv = (ox / o, oy / o) if o > 0.0 else (hu, hv)
+        cr = ru * vy - rv * vx
+        dp = ru * vx + rv * vy
+        if (cr != 0.0 or dp != 0.0) and abs(math.atan2(cr, dp)) > omega_max:
+            sp = math.hypot(vx, vy)
+            sw = sin_om if cr >= 0.0 else -sin_om
+            vx = sp * (ru * cos_om - rv * sw)
+            vy = sp * (ru * sw + rv * cos_om)
+            changed = True
+    return vx, vy, changed

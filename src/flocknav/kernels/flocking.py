@@ -7,6 +7,12 @@ drone's candidates are then one contiguous range of the band, summed by a
 loop that vectorises: every pair term in one pass (alignment, repulsion,
 attraction, and the pair statistics: drones closer than the safety distance,
 at the same point, and the closest pair within reach).
+
+With real-world conditions on (docs/realworld.md): the pairs of a live and
+a failed drone closer than the safety distance (:func:`wreck_pairs`), and the
+swarm metrics of a step (:func:`live_cohesion`, :func:`largest_component`).
+In these, ``gone`` (bool by sorted position; length 0: no failed drone)
+marks the failed drones.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from flocknav.kernels.grid import minimum_image
+from flocknav.kernels.grid import block_runs, cell_index, minimum_image
 from flocknav.kernels.obstacles import point_segment
 from flocknav.kernels.stages import PAD, X, Y, fill_band
 
@@ -174,3 +180,140 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
                 )  # fmt: skip
                 best2 = min(best2, out[MIND2, p])
     return best2
+
+
+@njit(cache=True, nogil=True)
+def _is_gone(gone, q):
+    return gone.shape[0] > 0 and gone[q]
+
+
+@njit(cache=True, nogil=True)
+def wreck_pairs(s, gone, box, s2, grid, start, brute, runs):
+    """The pairs of a failed drone and a live one closer than the safety distance (d^2 < s2)."""
+    mx, my, h, x0, y0 = grid
+    lo, hi, sx, sy = runs
+    n = s.shape[1]
+    x = s[X]
+    y = s[Y]
+    count = 0.0
+    for a in range(n):
+        if not gone[a]:
+            continue
+        if brute:
+            for q in range(n):
+                if not gone[q]:
+                    dx = minimum_image(x[q] - x[a], box)
+                    dy = minimum_image(y[q] - y[a], box)
+                    if dx * dx + dy * dy < s2:
+                        count += 1.0
+            continue
+        c = cell_index(x[a], y[a], mx, my, h, x0, y0)
+        nr = block_runs(c, mx, my, box, start, lo, hi, sx, sy)
+        for r in range(nr):
+            for q in range(lo[r], hi[r]):
+                if not gone[q]:
+                    dx = x[q] + sx[r] - x[a]
+                    dy = y[q] + sy[r] - y[a]
+                    if dx * dx + dy * dy < s2:
+                        count += 1.0
+    return count
+
+
+@njit(cache=True, nogil=True)
+def live_cohesion(s, gone, box):
+    """The live drones' mean distance to their centroid (NaN if none is live).
+
+    In the periodic box the centroid is, per axis, the circular mean of the
+    coordinates (angles 2 pi x / L), and distances are minimum images.
+    """
+    n = s.shape[1]
+    x = s[X]
+    y = s[Y]
+    live = 0
+    cx = 0.0
+    cy = 0.0
+    sxs = sxc = sys_ = syc = 0.0
+    for p in range(n):
+        if _is_gone(gone, p):
+            continue
+        live += 1
+        if box > 0.0:
+            tx = 2.0 * math.pi * x[p] / box
+            ty = 2.0 * math.pi * y[p] / box
+            sxs += math.sin(tx)
+            sxc += math.cos(tx)
+            sys_ += math.sin(ty)
+            syc += math.cos(ty)
+        else:
+            cx += x[p]
+            cy += y[p]
+    if live == 0:
+        return math.nan
+    if box > 0.0:
+        cx = (math.atan2(sxs, sxc) / (2.0 * math.pi)) % 1.0 * box
+        cy = (math.atan2(sys_, syc) / (2.0 * math.pi)) % 1.0 * box
+    else:
+        cx /= live
+        cy /= live
+    total = 0.0
+    for p in range(n):
+        if _is_gone(gone, p):
+            continue
+        total += math.hypot(minimum_image(x[p] - cx, box), minimum_image(y[p] - cy, box))
+    return total / live
+
+
+@njit(cache=True, nogil=True)
+def largest_component(s, gone, box, radius, grid, start, brute, runs, label, queue):
+    """The size of the largest connected component of live drones (links 0 < d <= radius).
+
+    A breadth-first search over the cells (of side >= radius); ``label`` and
+    ``queue``: int64 (N,) scratch space.
+    """
+    mx, my, h, x0, y0 = grid
+    lo, hi, sx, sy = runs
+    n = s.shape[1]
+    x = s[X]
+    y = s[Y]
+    r2 = radius * radius
+    for q in range(n):
+        label[q] = -2 if _is_gone(gone, q) else -1
+    largest = 0
+    c = 0
+    for root in range(n):
+        if label[root] != -1:
+            continue
+        label[root] = c
+        queue[0] = root
+        head = 0
+        tail = 1
+        while head < tail:
+            a = queue[head]
+            head += 1
+            if brute:
+                for q in range(n):
+                    if label[q] == -1:
+                        dx = minimum_image(x[q] - x[a], box)
+                        dy = minimum_image(y[q] - y[a], box)
+                        d2 = dx * dx + dy * dy
+                        if 0.0 < d2 <= r2:
+                            label[q] = c
+                            queue[tail] = q
+                            tail += 1
+                continue
+            nr = block_runs(
+                cell_index(x[a], y[a], mx, my, h, x0, y0), mx, my, box, start, lo, hi, sx, sy
+            )
+            for r in range(nr):
+                for q in range(lo[r], hi[r]):
+                    if label[q] == -1:
+                        dx = x[q] + sx[r] - x[a]
+                        dy = y[q] + sy[r] - y[a]
+                        d2 = dx * dx + dy * dy
+                        if 0.0 < d2 <= r2:
+                            label[q] = c
+                            queue[tail] = q
+                            tail += 1
+        largest = max(largest, tail)
+        c += 1
+    return largest
