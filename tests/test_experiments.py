@@ -44,6 +44,7 @@ def test_every_module_registers_its_experiments():
         "vicsek1995",
         "chate2004",
         "hierarchy",
+        "robustness",
     ]
 
 

@@ -10,7 +10,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from flocknav.experiments import classic, evolution, flights, hierarchy, radius, table1, weights
+from flocknav.experiments import (
+    classic,
+    evolution,
+    flights,
+    hierarchy,
+    radius,
+    robustness,
+    table1,
+    weights,
+)
 from flocknav.experiments.common import Outcome, Settings, write_outcome
 
 EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
@@ -28,6 +37,8 @@ EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
     "chate2004": classic.run_chate2004,
     # Beyond the paper: its closing question, deeper hierarchies (docs/model.md 3.1).
     "hierarchy": hierarchy.run_hierarchy,
+    # Beyond the paper: real-world conditions (docs/realworld.md).
+    "robustness": robustness.run_robustness,
 }
 
 

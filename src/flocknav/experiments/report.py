@@ -13,7 +13,7 @@ from flocknav.files import atomic
 
 # The experiments beyond the paper (flocknav.experiments.classic and .hierarchy).
 CLASSIC = ("vicsek1995", "chate2004")
-BEYOND = (*CLASSIC, "hierarchy")
+BEYOND = (*CLASSIC, "hierarchy", "robustness")
 
 TITLES = {
     "table1": "Table 1 - model comparison (section 4.1)",
@@ -28,6 +28,7 @@ TITLES = {
     "vicsek1995": "Beyond the paper: Vicsek et al. 1995, Fig. 2 (docs/physics.md)",
     "chate2004": "Beyond the paper: Gregoire & Chate 2004, vectorial noise (docs/physics.md)",
     "hierarchy": "Beyond the paper: does a deeper hierarchy help? (docs/model.md section 3.1)",
+    "robustness": "Beyond the paper: does WVEM survive the real world? (docs/realworld.md)",
 }
 
 
@@ -130,6 +131,8 @@ def _highlights(name: str, s: Any) -> list[str]:
         return [*lines, verdict]
     if name == "hierarchy":
         return _hierarchy(s)
+    if name == "robustness":
+        return _robustness(s)
     if name == "fig7":
         return [
             f"{k}: {v['clusters']} clusters; {v['aligned_with_alpha']} drones within 0.05 rad "
@@ -236,6 +239,57 @@ def _hierarchy(s: dict[str, Any]) -> list[str]:
         "step, as the paper's layers are; a real swarm would have to relay them (a drone's "
         "hop is one more than the smallest hop it hears), which takes a step a hop."
     )
+    return lines
+
+
+def _holds(rows: list[dict[str, Any]], column: str, share: float = 0.9) -> str:
+    """The last value up to which ``column`` stays >= share x its first value."""
+    first = rows[0][column]
+    last = rows[0]["value"]
+    for r in rows[1:]:
+        if r[column] < share * first:
+            return f"up to {last:g} (then {r[column]:.1f} at {r['value']:g})"
+        last = r["value"]
+    return f"over the whole range (to {last:g}: {rows[-1][column]:.1f})"
+
+
+def _robustness(s: dict[str, Any]) -> list[str]:
+    lines = [
+        f"{s['agents']} drones, the paper's flocking parameters, {s['flights']} flights a point "
+        f"(seed {s['seed']}); VEM-alpha is the same algorithm with all weights 1; ± one "
+        "standard error."
+    ]
+    for name, what in (("p_loss", "message loss p_loss"), ("delay", "a radio delay (steps)")):
+        if name not in s:
+            lines.append(f"No {what} in this version: those panels are empty.")
+            continue
+        for model, rows in s[name].items():
+            shown = ", ".join(f"{r['value']:g}: {r['followers']:.1f}" for r in rows)
+            lines.append(
+                f"{model} against {what}: followers {shown}; it keeps 90 % of its followers "
+                f"{_holds(rows, 'followers')}. Path error from {rows[0]['path_error']:.2f} to "
+                f"{rows[-1]['path_error']:.2f}."
+            )
+    for model, rows in s["a_max"].items():
+        dis = ", ".join(
+            f"{'inf' if r['value'] is None else format(r['value'], 'g')}: {r['dis_0']:.2f}"
+            for r in rows
+        )  # (inf is null in the JSON)
+        hits = sum(r["obstacle_collisions"] for r in rows) * s["flights"]
+        close = ", ".join(f"{r['drone_collisions']:.1f}" for r in rows)
+        lines.append(
+            f"{model} at the wall against a_max: Dis {dis}; moves into the wall in all "
+            f"{len(rows)} settings: {hits:.0f}; drone pair-steps under the safety distance per "
+            f"flight {close}."
+        )
+    for model, f in s["failure"].items():
+        lines.append(
+            f"{model}, the informed drone failing at step {f['fail_step']} (half an ideal lap; "
+            f"ideal followers {f['ideal']['followers']:.1f}): the largest live group at the end "
+            f"holds {100 * f['connectivity']:.0f} % ± {100 * f['connectivity_sem']:.0f} % of "
+            f"the live drones, cohesion {f['cohesion']:.2f}; path error over the next 200 steps "
+            f"{f['path_error']:.2f} against {f['ideal']['path_error']:.2f} for a whole ideal lap."
+        )
     return lines
 
 
