@@ -175,8 +175,11 @@ def box_side(n: int) -> float:
     return math.sqrt(n / DENSITY)
 
 
-def flight_setup(n: int, steps: int) -> tuple[Any, Any]:
-    """FlockingParams() in the periodic box at rho = 4.102 and a constant-heading scenario."""
+def flight_setup(n: int, steps: int, radio: dict[str, Any] | None = None) -> tuple[Any, Any]:
+    """FlockingParams() in the periodic box at rho = 4.102 and a constant-heading scenario.
+
+    ``radio``: FlockingParams overrides (the radio conditions of the radio row).
+    """
     import numpy as np
 
     from flocknav.navigation import FlockingParams, Scenario
@@ -184,7 +187,7 @@ def flight_setup(n: int, steps: int) -> tuple[Any, Any]:
 
     box = box_side(n)
     edge = float(np.nextafter(box, 0.0))  # uniform(0, edge) stays < box even rounded up
-    params = FlockingParams(agents=n, boundary="periodic", box=box)
+    params = FlockingParams(agents=n, boundary="periodic", box=box, **(radio or {}))
     scenario = Scenario(
         path=ConstantHeading(FLIGHT_HEADING), laps=0, max_steps=steps,
         start_region=(0.0, 0.0, edge, edge), informed_start=(0.5 * box, 0.5 * box),
@@ -247,11 +250,13 @@ def op_warm() -> dict[str, Any]:
     return {"seconds": time.perf_counter() - t}
 
 
-def op_flight(n: int, steps: int, calls: int, seed: int = 0) -> dict[str, Any]:
+def op_flight(
+    n: int, steps: int, calls: int, seed: int = 0, radio: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """``calls`` flights of ``steps`` steps (trials 0 .. calls-1); kernel and wall time."""
     from flocknav.navigation import run_flight
 
-    params, scenario = flight_setup(n, steps)
+    params, scenario = flight_setup(n, steps, radio)
     clock = KernelClock(ENGINE, FLIGHT_KERNEL)
     wall = 0.0
     digests = []
@@ -896,6 +901,41 @@ def fmt_pct(x: float | None) -> str:
 # --------------------------------------------------------------------------- workload
 
 
+RADIO_ROW = {"p_loss": 0.3, "delay": 5, "max_neighbours": 7}
+RADIO_N = 5_000
+TARGET_RADIO_RATIO = 2.0  # radio flight cost / ideal flight cost, same worker
+
+
+def radio_table(worker: Worker, cfg: Config) -> list[str]:
+    """The current version's flight with radio (RADIO_ROW) against its ideal flight, N = 5,000.
+
+    Both on the same worker, interleaved ideal, radio, ideal, ...; medians of
+    the kernel rates (the baseline has no radio).
+    """
+    steps, calls = (100, 2) if cfg.quick else (200, 3)
+    rates: dict[str, list[float]] = {"ideal": [], "radio": []}
+    for _ in range(cfg.repeats):
+        for name, radio in (("ideal", None), ("radio", RADIO_ROW)):
+            res = worker.request("flight", timeout=600, n=RADIO_N, steps=steps, calls=calls,
+                                 radio=radio)  # fmt: skip
+            if "error" in res:
+                return [f"  radio flights: n/a ({res['error']})"]
+            seconds = res["kernel_s"] if res["kernel_calls"] else res["wall_s"]
+            rates[name].append(RADIO_N * (steps + 1) * calls / seconds / 1e6)
+    ideal = statistics.median(rates["ideal"])
+    radio = statistics.median(rates["radio"])
+    ratio = ideal / radio
+    row = ", ".join(f"{k} = {v}" for k, v in RADIO_ROW.items())
+    return [
+        "",
+        f"  Radio flights (current version), N = {RADIO_N:,}, {steps} steps x {calls} flights:",
+        f"    {'ideal flight':<52} {ideal:8.2f} M agent-steps/s",
+        f"    {'radio: ' + row:<52} {radio:8.2f} M agent-steps/s",
+        f"    cost radio / ideal {ratio:.2f}x (target <= {TARGET_RADIO_RATIO:g}x)"
+        f" {verdict(ratio <= TARGET_RADIO_RATIO)}",
+    ]
+
+
 def workload(workers: dict[str, Worker], cfg: Config) -> tuple[list[str], dict[str, Any]]:
     """Table 1 workload on 1 and 2 threads, paired runs, both versions interleaved."""
     print(f"  Table 1 workload, {cfg.pairs} pairs x 2 versions ...", end="", flush=True)
@@ -1192,6 +1232,7 @@ def main(argv: list[str] | None = None) -> int:
             load = load_average()
             work, speed = ([], {}) if args.no_workload else workload(workers, cfg)
             sections += [*table, f"  load average after the tables: {load}", *work]
+            sections += radio_table(workers[CURRENT], cfg)
             print("\n".join(sections))
             print("\n".join(summary(verdicts, speed, agree)))
         finally:

@@ -6,9 +6,13 @@
    1e-12 (free running: nothing is reset from the engine's state).
 2. With a fixed loss mask and a fixed delay, against a plain numpy oracle of
    the decentralised step (written here, after tests/oracle.flocking_step)
-   that applies the same masks. (The engine has no losses or delays yet; with
-   an all-true mask and no delay the oracle is checked against the engine.)
-3. The doc's examples run, the controller imports no numba, bad input is
+   that applies the same masks; with an all-true mask and no delay the oracle
+   is checked against the engine.
+3. With the engine's radio (docs/realworld.md section 5: loss, delay, the
+   nearest K, sensing noise), N controllers fed the engine's own loss
+   decisions and sensing noise (recomputed from its counter-based hash)
+   against the engine's flight, to 1e-12, and its message counts exactly.
+4. The doc's examples run, the controller imports no numba, bad input is
    refused in one line.
 """
 
@@ -18,6 +22,7 @@ import math
 import re
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -32,6 +37,8 @@ from flocknav.control import (
     Mission,
     Reading,
     announce,
+    arrives,
+    received,
     relay,
     sense,
     step,
@@ -42,6 +49,7 @@ from flocknav.navigation import (
     avoidance_scenario,
     initial_flock,
     navigation_scenario,
+    radio_key,
     run_flight,
 )
 from flocknav.scenarios import ConstantHeading, Disc, Segment, Waypoints
@@ -66,17 +74,56 @@ def start(params, scenario, seed, trial):
     return rng, drones
 
 
-def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay=0):
+def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay=0, radio=False,
+                    counts=None):  # fmt: skip
     """Fly one controller a drone, drone by drone, for ``steps`` steps.
 
     ``arrive[k, i, j]``: at step k drone i receives drone j's messages of step
-    k - delay, in every round (None: everyone hears everyone). Returns
-    positions (steps + 1, N, 2), headings (steps + 1, N) and the layers of
-    steps 0 .. steps - 1 (steps, N).
+    k - delay, in every round (None: everyone hears everyone). ``radio``: the
+    channel of the engine's radio instead (``params``' p_loss, delay and
+    sensing noise, decided by the engine's hash with the flight's key; the
+    controllers use ``params.max_neighbours``); ``counts`` (a list) then gets
+    each step's (delivered, lost) messages in range. Returns positions
+    (steps + 1, N, 2), headings (steps + 1, N) and the layers of steps 0 ..
+    steps - 1 (steps, N).
     """
     config = DroneConfig.from_params(params)
     rng, drones = start(params, scenario, seed, trial)
     n = params.agents
+    key = radio_key(rng) if radio else 0
+    if radio:
+        delay = params.delay
+
+    def channel(k, i, sent):
+        """What drone i receives at step k of the messages ``sent`` (the engine's radio)."""
+        out = [
+            received(sent[j], key, k, i, params.sigma_pos, params.sigma_heading)
+            for j in range(n)
+            if j != i
+        ]
+        return [m for m in out if arrives(key, k, i, m.sender, params.p_loss)]
+
+    def tally(k):
+        """The engine's count of step k: messages received in range, delivered or lost."""
+        if k < delay:
+            return (0, 0)
+        sent = sent_by_step[k - delay][0]
+        got = lost = 0
+        for i, d in enumerate(drones):
+            for j in range(n):
+                if j == i:
+                    continue
+                m = received(sent[j], key, k, i, params.sigma_pos, params.sigma_heading)
+                dx = oracle.minimum_image_vector(np.array(d.x - m.x), np.array(d.y - m.y),
+                                                 float(params.box or 0.0))  # fmt: skip
+                d2 = float(dx[0] * dx[0] + dx[1] * dx[1])
+                if d2 > 0.0 and math.sqrt(d2) <= config.reach:
+                    if arrives(key, k, i, j, params.p_loss):
+                        got += 1
+                    else:
+                        lost += 1
+        return (got, lost)
+
     sent_by_step = []  # every round's messages of every step
     positions = [[(d.x, d.y) for d in drones]]
     headings = [[d.heading for d in drones]]
@@ -87,6 +134,8 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
         if k < delay:
             return []
         sent = sent_by_step[k - delay][r] if delay else now[r]
+        if radio:
+            return channel(k, i, sent)
         return [sent[j] for j in range(n) if arrive is None or arrive[k, i, j]]
 
     for k in range(steps):
@@ -99,6 +148,8 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
                 ]
             )
         sent_by_step.append(rounds)
+        if counts is not None:
+            counts.append(tally(k))
         if params.noise > 0:
             turns = [rng.uniform(-params.noise / 2, params.noise / 2) for _ in range(n)]
         else:
@@ -309,6 +360,66 @@ def test_the_oracle_with_every_message_and_no_delay_is_the_engine(case):
     assert oracle.rounded_position_error(pos, want.positions, box).max() < TOL
     assert np.abs(wrap(head - want.headings)).max() < TOL
     assert (layers == want.layers[:steps]).all()
+
+
+RADIO = {
+    "loss": (FlockingParams(p_loss=0.3), navigation_scenario()),
+    "delay": (FlockingParams(delay=3), navigation_scenario()),
+    "loss-delay-hops-3": (
+        FlockingParams(hops=3, hop_weights=(50.0, 16.0, 4.0, 1.0), p_loss=0.2, delay=2),
+        navigation_scenario(),
+    ),
+    "nearest-4": (FlockingParams(max_neighbours=4, p_loss=0.1), navigation_scenario()),
+    "sensing": (FlockingParams(sigma_pos=0.05, sigma_heading=0.1), navigation_scenario()),
+    "everything-avoid-off": (
+        FlockingParams(
+            regulation=False,
+            p_loss=0.3,
+            delay=1,
+            max_neighbours=5,
+            sigma_pos=0.02,
+            sigma_heading=0.05,
+        ),
+        avoidance_scenario(),
+    ),
+    "periodic": (
+        FlockingParams(
+            boundary="periodic",
+            box=4.0,
+            agents=20,
+            p_loss=0.2,
+            delay=2,
+            max_neighbours=6,
+            sigma_pos=0.03,
+        ),
+        PERIODIC,
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(RADIO))
+def test_controllers_with_the_engines_radio_fly_the_engines_flight(case):
+    params, scenario = RADIO[case]
+    steps = 150
+    run = RunParams(threshold=None, max_steps=steps, record_every=1)
+    got = run_flight(params, scenario, seed=3, trial=1, run=run)
+    rec = got.recording
+    counts: list = []
+    pos, head, layers = fly_controllers(params, scenario, steps, seed=3, trial=1, radio=True,
+                                        counts=counts)  # fmt: skip
+    box = float(params.box or 0.0)
+    assert oracle.rounded_position_error(pos, rec.positions, box).max() < TOL
+    assert np.abs(wrap(head - rec.headings)).max() < TOL
+    assert (layers == rec.layers[:steps]).all()
+    counts = np.array(counts)
+    assert (counts[:, 0] == got.series.delivered[:steps]).all()
+    assert (counts[:, 1] == got.series.lost[:steps]).all()
+    if params.p_loss > 0:
+        assert counts[:, 1].sum() > 0
+    # The radio matters: the ideal flight is another one.
+    ideal = run_flight(replace(params, p_loss=0.0, delay=0, max_neighbours=0, sigma_pos=0.0,
+                               sigma_heading=0.0), scenario, seed=3, trial=1, run=run)  # fmt: skip
+    assert np.abs(ideal.recording.positions - rec.positions).max() > 1e-6
 
 
 def test_a_lost_alpha_message_makes_a_gamma_drone():

@@ -60,6 +60,9 @@ __all__ = [
     "Mission",
     "Reading",
     "announce",
+    "arrives",
+    "link_uniform",
+    "received",
     "relay",
     "sense",
     "step",
@@ -145,6 +148,8 @@ class DroneConfig:
             images), or None for the open plane (the paper's flights).
         noise: eta; the turn a step's :func:`step` is given should be drawn
             uniform on [-eta/2, eta/2] (the controller does not draw it).
+        max_neighbours: use at most the nearest this many messages received
+            in range (:attr:`reach`), by distance then sender id; 0: all.
     """
 
     speed: float = 0.1
@@ -160,6 +165,7 @@ class DroneConfig:
     regulation: bool = True
     box: float | None = None
     noise: float = 0.1
+    max_neighbours: int = 0
     # The weights scaled by the power of two that puts the largest in [0.5, 1)
     # (exact, as the engine's): tiny or huge weights neither under- nor overflow.
     _scaled: tuple[float, ...] = field(init=False, repr=False, compare=False)
@@ -174,6 +180,7 @@ class DroneConfig:
         if self.r_rep >= self.r_att:
             raise ValueError(f"r_rep: got {self.r_rep}, must be < r_att ({self.r_att})")
         _bool("regulation", self.regulation)
+        _int("max_neighbours", self.max_neighbours, 0)
         if self.box is not None:
             object.__setattr__(self, "box", _real("box", self.box, positive=True))
         try:
@@ -219,12 +226,18 @@ class DroneConfig:
             regulation=params.regulation,
             box=params.box,
             noise=params.noise,
+            max_neighbours=getattr(params, "max_neighbours", 0) or 0,
         )
 
     @property
     def hops(self) -> int:
         """H, the depth of the hop hierarchy (2: alpha, beta, gamma)."""
         return len(self.weights) - 1
+
+    @property
+    def reach(self) -> float:
+        """The farthest a message has an effect: max(radius, r_align, r_att)."""
+        return max(self.radius, self.r_align, self.r_att)
 
     @property
     def rounds(self) -> int:
@@ -474,6 +487,99 @@ def _offset(config: DroneConfig, state: DroneState, m: Message) -> tuple[float, 
     return _minimum_image(state.x - m.x, box), _minimum_image(state.y - m.y, box)
 
 
+def _kept(config: DroneConfig, state: DroneState, heard: Sequence[Message]) -> Sequence[Message]:
+    """The messages a drone uses: all, or with ``max_neighbours`` K the nearest K in range.
+
+    In range: another drone's message at 0 < d <= :attr:`DroneConfig.reach`;
+    the nearest by the received position (squared distance, then sender id).
+    """
+    limit = config.max_neighbours
+    if limit == 0:
+        return heard
+    reach = config.reach
+    near = []
+    for m in heard:
+        if m.sender == state.drone:
+            continue
+        dx, dy = _offset(config, state, m)
+        d2 = dx * dx + dy * dy
+        if d2 > 0.0 and math.sqrt(d2) <= reach:
+            near.append((d2, m.sender, m))
+    near.sort(key=lambda t: (t[0], t[1]))
+    return [m for _, _, m in near[:limit]]
+
+
+# --- The radio's random decisions (docs/realworld.md section 5) -------------------
+# The engine's counter-based hash, in Python: the same bits.
+
+_MASK = (1 << 64) - 1
+_GOLDEN = 0x9E3779B97F4A7C15
+
+
+def _mix(z: int) -> int:
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+    return z ^ (z >> 31)
+
+
+def _chain(h: int, value: int) -> int:
+    return _mix(((h ^ value) + _GOLDEN) & _MASK)
+
+
+def _uniform(h: int) -> float:
+    return (h >> 11) * 2.0**-53
+
+
+def link_uniform(key: int, step: int, receiver: int, sender: int, stream: int) -> float:
+    """The radio's uniform in [0, 1) of one message: a hash of its five integers.
+
+    ``key``: the flight's (:func:`flocknav.navigation.radio_key`); ``step``:
+    the step the message is received at; ``stream``: 0 the loss draw, 1 and
+    2 the position noise, 3 and 4 the heading noise. It is the engine's
+    function (``kernels.flocking.link_uniform``), bit for bit.
+    """
+    h = _chain(_chain(_chain(_chain(key & _MASK, step), receiver), sender), stream)
+    return _uniform(h)
+
+
+def _gaussians(key: int, step: int, receiver: int, sender: int, stream: int) -> tuple[float, float]:
+    """A standard normal pair (Box-Muller) from streams ``stream`` and ``stream + 1``."""
+    u1 = 1.0 - link_uniform(key, step, receiver, sender, stream)
+    u2 = link_uniform(key, step, receiver, sender, stream + 1)
+    rho = math.sqrt(-2.0 * math.log(u1))
+    return rho * math.cos(2.0 * math.pi * u2), rho * math.sin(2.0 * math.pi * u2)
+
+
+def arrives(key: int, step: int, receiver: int, sender: int, p_loss: float) -> bool:
+    """Whether ``sender``'s message reaches ``receiver`` at ``step`` (lost with p_loss)."""
+    return not (p_loss > 0.0 and link_uniform(key, step, receiver, sender, 0) < p_loss)
+
+
+def received(
+    message: Message,
+    key: int,
+    step: int,
+    receiver: int,
+    sigma_pos: float = 0.0,
+    sigma_heading: float = 0.0,
+) -> Message:
+    """``message`` as ``receiver`` senses it at ``step``: the engine's sensing noise.
+
+    The position gets ``sigma_pos`` times a standard normal pair, the heading
+    is turned by ``sigma_heading`` times a standard normal angle; the same for
+    every round of the step.
+    """
+    x, y, u, v = message.x, message.y, message.u, message.v
+    if sigma_pos > 0.0:
+        z1, z2 = _gaussians(key, step, receiver, message.sender, 1)
+        x = x + sigma_pos * z1
+        y = y + sigma_pos * z2
+    if sigma_heading > 0.0:
+        z3, _ = _gaussians(key, step, receiver, message.sender, 3)
+        u, v = _turn(u, v, sigma_heading * z3)
+    return replace(message, x=x, y=y, u=u, v=v)
+
+
 def announce(
     config: DroneConfig, state: DroneState, readings: Sequence[Reading] | None = None
 ) -> Message:
@@ -502,6 +608,7 @@ def relay(
     """
     if message.layer == 1:
         return message
+    heard = _kept(config, state, heard)
     far = config.hops + 1
     r2 = config.radius * config.radius
     best = far
@@ -583,7 +690,7 @@ def step(
         k_rep = config.c_rep / r_rep
         k_att = config.c_att / (r_att - r_rep)
         sa = ca = fx = fy = 0.0
-        for m in heard:
+        for m in _kept(config, state, heard):
             if m.sender == state.drone:
                 continue
             if not 1 <= m.layer <= far:

@@ -18,7 +18,7 @@ import math
 import numbers
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -74,6 +74,14 @@ class FlockingParams:
         dt: the length of a step in seconds (> 0); only a_max dt and the
             times reported in seconds use it.
         hazard: the probability, each step, that a live drone fails (in [0, 1]).
+        p_loss: radio (docs/realworld.md section 5): the probability that a
+            directed message is lost, independently per message and step.
+        delay: a message arrives this many steps after it was sent (>= 0).
+        max_neighbours: a drone uses at most the nearest this many of the
+            messages it received (0 or None: all).
+        sigma_pos, sigma_heading: sensing noise of every received message:
+            a Gaussian error of this standard deviation on each coordinate
+            of the position, and a Gaussian turn (radians) of the heading.
     """
 
     agents: int = 15
@@ -100,6 +108,11 @@ class FlockingParams:
     omega_max: float = math.pi
     dt: float = 1.0
     hazard: float = 0.0
+    p_loss: float = 0.0
+    delay: int = 0
+    max_neighbours: int = 0
+    sigma_pos: float = 0.0
+    sigma_heading: float = 0.0
 
     def __post_init__(self) -> None:
         check_int("agents", self.agents, minimum=1)
@@ -137,6 +150,19 @@ class FlockingParams:
         check_real("omega_max", self.omega_max, gt=0.0, le=math.pi)
         check_real("dt", self.dt, gt=0.0)
         check_real("hazard", self.hazard, ge=0.0, le=1.0)
+        check_real("p_loss", self.p_loss, ge=0.0, le=1.0)
+        check_int("delay", self.delay, minimum=0)
+        if self.max_neighbours is None:
+            object.__setattr__(self, "max_neighbours", 0)
+        k = self.max_neighbours
+        if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k < 0:
+            raise ValueError(
+                f"max_neighbours: got {k!r}, must be an integer >= 1 (0 or None: unlimited)"
+            )
+        object.__setattr__(self, "max_neighbours", int(k))
+        object.__setattr__(self, "delay", int(self.delay))
+        check_real("sigma_pos", self.sigma_pos, ge=0.0)
+        check_real("sigma_heading", self.sigma_heading, ge=0.0)
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type == "float" or (f.type == "float | None" and value is not None):
@@ -155,6 +181,17 @@ class FlockingParams:
     @property
     def alignment_radius(self) -> float:
         return self.radius if self.r_align is None else self.r_align
+
+    @property
+    def radio(self) -> bool:
+        """Whether any radio condition is on (loss, delay, a neighbour limit, sensing noise)."""
+        return (
+            self.p_loss > 0.0
+            or self.delay > 0
+            or self.max_neighbours > 0
+            or self.sigma_pos > 0.0
+            or self.sigma_heading > 0.0
+        )
 
     @property
     def limited(self) -> bool:
@@ -387,6 +424,9 @@ class FlightSeries:
             the largest connected component of the interaction graph
             (0 < d <= r), and the smallest distance of two of them (pairs
             within max(r, r_align, r_att, safety); inf if none).
+        delivered, lost: int64 (K,), with radio conditions (else None): the
+            messages in range (docs/realworld.md section 5) that arrived, and
+            that were lost, over all receivers at each step.
     """
 
     layer_counts: np.ndarray
@@ -399,6 +439,8 @@ class FlightSeries:
     cohesion: np.ndarray | None = None
     connectivity: np.ndarray | None = None
     separation: np.ndarray | None = None
+    delivered: np.ndarray | None = None
+    lost: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -490,6 +532,9 @@ class FlightResult:
         cohesion_mean, connectivity_min: the mean cohesion and the lowest
             connectivity over the steps (NaN without ``swarm_metrics``).
         fail_step: int64 (N,), the step each drone failed at (-1: never).
+        messages_delivered, messages_lost: with radio conditions, the
+            messages in range delivered and lost over the flight (0 without:
+            nothing is counted).
     """
 
     trial: int
@@ -514,13 +559,15 @@ class FlightResult:
     cohesion_mean: float = math.nan
     connectivity_min: float = math.nan
     fail_step: np.ndarray | None = None
+    messages_delivered: int = 0
+    messages_lost: int = 0
 
     # The fields that make a flight's row in every table; their types give the
     # columns' types (per-obstacle results are added as dis_k, closest_approach_k).
     OUTCOME: ClassVar[tuple[str, ...]] = (
         "steps", "followers", "min_distance", "drone_collisions", "obstacle_collisions",
         "failed", "failed_collisions", "cohesion", "connectivity", "cohesion_mean",
-        "connectivity_min",
+        "connectivity_min", "messages_delivered", "messages_lost",
     )  # fmt: skip
 
     def outcome(self) -> dict[str, Any]:
@@ -644,11 +691,13 @@ def run_flight(
     steps = np.arange(end)
     alive = n - ((fail_step >= 0)[None, :] & (fail_step[None, :] <= steps[:, None])).sum(axis=1)
     swarm = extra["swarm"]
+    sent, lost = (None if a is None else a[:end] for a in extra["radio"])
     series = FlightSeries(
         counts[:end], waypoint[:end], track[:end], mean_distance[:end],
         deg[:end] if run.record_series else None, phi[:end] if run.record_series else None,
         alive.astype(np.int64), *(None if a is None else a[:end] for a in swarm),
     )  # fmt: skip
+    series = replace(series, delivered=sent, lost=lost)
     cohesion, connectivity = series.cohesion, series.connectivity
     return FlightResult(
         trial=trial,
@@ -673,6 +722,8 @@ def run_flight(
         cohesion_mean=_mean(cohesion),
         connectivity_min=math.nan if connectivity is None else float(np.min(connectivity)),
         fail_step=fail_step,
+        messages_delivered=0 if sent is None else int(sent.sum()),
+        messages_lost=0 if lost is None else int(lost.sum()),
     )  # fmt: skip
 
 
@@ -709,12 +760,14 @@ def _conditions(
     state: FlightState,
     k_cap: int,
     force: bool = False,
+    rng: np.random.Generator | None = None,
 ) -> tuple[Any, ...] | None:
     """The engine's ``real`` record (docs/realworld.md), or None when every condition is off.
 
     None compiles the plain flight (bit for bit the flight of docs/model.md).
     ``force`` (for tests) gives the record anyway, with a fault schedule of
-    no failure: every stage of the conditions then runs.
+    no failure: every stage of the conditions then runs. ``rng`` (the
+    flight's) gives the radio's key (:func:`radio_key`) when radio is on.
     """
     if not (
         force
@@ -723,6 +776,7 @@ def _conditions(
         or scenario.failures
         or scenario.swarm_metrics
         or (state.failed is not None and state.failed.any())
+        or params.radio
     ):
         return None
     from flocknav.kernels import engine
@@ -740,12 +794,43 @@ def _conditions(
     if state.failed is not None:
         fail_at[state.failed] = 0
     series = k_cap if scenario.swarm_metrics else 0
+    radio = k_cap if params.radio else 0
+    settings = np.array(
+        [
+            1.0 if params.radio else 0.0,
+            params.p_loss,
+            float(params.delay),
+            float(params.max_neighbours),
+            params.sigma_pos,
+            params.sigma_heading,
+        ]
+    )
+    if params.radio and rng is None:
+        raise ValueError("rng: got None, radio conditions need the flight's rng for their key")
+    key = np.array([radio_key(rng) if params.radio and rng is not None else 0], np.uint64)
     return (
         (params.a_max * params.dt, params.omega_max, np.ascontiguousarray(vel[:, 0]),
          np.ascontiguousarray(vel[:, 1])),
         (fail_at, params.hazard, np.zeros(1)),
         (np.full(series, math.nan), np.full(series, math.nan), np.full(series, math.inf)),
+        (settings, key, np.zeros(radio, np.int64), np.zeros(radio, np.int64)),
     )  # fmt: skip
+
+
+def radio_key(rng: np.random.Generator) -> int:
+    """The key of a flight's radio hash (docs/realworld.md section 5), from its ``rng``.
+
+    The first 64-bit word of ``rng``'s next spawned child (``Generator.spawn``):
+    a function of the flight's seed that leaves ``rng``'s own stream (the start,
+    the noise and the hazard draws) where it is.
+    """
+    return int(rng.spawn(1)[0].integers(0, 2**64, dtype=np.uint64))
+
+
+def check_radio(params: FlockingParams, max_steps: int) -> None:
+    """Refuse a message delay longer than the flight (``max_steps``)."""
+    if params.delay > max_steps:
+        raise ValueError(f"delay: got {params.delay}, must be <= max_steps ({max_steps})")
 
 
 def fly(
@@ -806,7 +891,8 @@ def fly(
     )  # fmt: skip
     weights = np.array(layer_weights(*params.weights))
     demanded = np.full(n, 0.0 if math.isnan(heading) else heading)
-    real = _conditions(params, scenario, state, k_cap)
+    check_radio(params, run.max_steps)
+    real = _conditions(params, scenario, state, k_cap, rng=rng)
     last, _ = engine.run(
         (x, y, theta, knows, demanded, target, arrivals),
         (engine.FLOCKING, engine.SYNCHRONOUS, box, params.radius, params.speed, params.noise,
@@ -820,10 +906,12 @@ def fly(
         real,
     )  # fmt: skip
     extra: dict[str, Any] = {"fail_step": np.full(n, -1, np.int64), "wrecks": 0.0,
-                             "swarm": (None, None, None)}  # fmt: skip
+                             "swarm": (None, None, None), "radio": (None, None)}  # fmt: skip
     velocities = failed = None
     if real is not None:
-        (_, _, vel_x, vel_y), (fail_at, _, wrecks), swarm = real
+        (_, _, vel_x, vel_y), (fail_at, _, wrecks), swarm, (_, _, sent, lost) = real
+        if params.radio:
+            extra["radio"] = (sent, lost)
         if fail_at.shape[0]:
             failed = fail_at <= last
             extra["fail_step"] = np.where(failed, fail_at, -1)

@@ -235,6 +235,17 @@ OPTIONS: tuple[Option, ...] = (
     Option("swarm_metrics", bool, "Measure cohesion, connectivity and the closest pair every "
            "step", FLIGHTS, "Scenario.swarm_metrics", _scenario("navigate", "swarm_metrics"),
            flag="--swarm-metrics/--no-swarm-metrics"),
+    # navigate and avoid: radio (docs/realworld.md section 5)
+    Option("p_loss", float, "Probability that a directed message is lost, per message and step",
+           FLIGHTS, "FlockingParams.p_loss"),
+    Option("delay", int, "Messages arrive this many steps after they were sent", FLIGHTS,
+           "FlockingParams.delay"),
+    Option("max_neighbours", int, "Use at most the nearest K received messages (0: all)",
+           FLIGHTS, "FlockingParams.max_neighbours"),
+    Option("sigma_pos", float, "Gaussian error (per axis) of received positions", FLIGHTS,
+           "FlockingParams.sigma_pos"),
+    Option("sigma_heading", float, "Gaussian error (radians) of received headings", FLIGHTS,
+           "FlockingParams.sigma_heading"),
     # the scenarios
     Option("width", float, "Rectangle width", ("navigate",), "rectangle(width)",
            _rectangle("width")),

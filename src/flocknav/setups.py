@@ -124,7 +124,8 @@ def _flight(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
         from flocknav.navigation import fail_informed
 
         scenario = replace(scenario, failures=fail_informed(params, scenario, informed_at))
-    from flocknav.navigation import check_faults
+    from flocknav.navigation import check_faults, check_radio
 
     check_faults(params, scenario)
+    check_radio(params, scenario.max_steps)
     return params, scenario

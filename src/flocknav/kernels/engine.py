@@ -46,7 +46,23 @@ them: the plain flight is the one above, bit for bit and as fast. Given:
   next step when the draw is < hazard;
 * **swarm metrics** of every step (each off when of length 0): cohesion,
   the fraction of live drones in the largest component of the interaction
-  graph, and the closest live pair within reach.
+  graph, and the closest live pair within reach;
+* **radio** (docs/realworld.md section 5): every drone knows of the others
+  only through their broadcasts. Stage 4 becomes
+  :func:`~flocknav.kernels.flocking.radio_receive`: the step's broadcasts
+  (position, heading, layer code of every round) go into a ring buffer of
+  the last ``delay + 1`` steps by label, and each live drone receives the
+  messages of step k - delay (none before step ``delay``), each lost when a
+  counter-based hash of (key, step, receiver, sender) is < p_loss, the
+  received position and heading perturbed by the sensing noise (the same
+  hash), keeping those in range (0 < d <= max(r, r_align, r_att)) and of
+  them the nearest ``max_neighbours``; the layers are then H - 1 relay
+  rounds over the kept messages (round r from the senders' round r - 1 of
+  step k - delay), each drone's own. In stage 5 the alignment, repulsion and
+  attraction sums come from the kept messages
+  (:func:`~flocknav.kernels.flocking.radio_sums`), each weighted by the
+  layer its sender broadcast; the pair statistics (collisions, the closest
+  pair) stay physical. No draw is taken from ``rng``.
 """
 
 from __future__ import annotations
@@ -80,6 +96,8 @@ from flocknav.kernels.flocking import (
     cross_track,
     largest_component,
     live_cohesion,
+    radio_receive,
+    radio_sums,
     wreck_pairs,
 )
 from flocknav.kernels.grid import grid_shape, is_small_box, minimum_image, wrap_coordinate
@@ -211,6 +229,12 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
         mean in a periodic box), the fraction of them in the largest
         component of the interaction graph (0 < d <= radius), and the
         smallest distance of two live drones within reach (inf if none).
+        The fourth record, radio: ``(settings, key, delivered, lost)``:
+        settings float64 (6,) ``(on, p_loss, delay, max_neighbours,
+        sigma_pos, sigma_heading)`` (on = 0: no radio; max_neighbours 0:
+        all); key uint64 (1,), the hash's key; delivered, lost int64 (K,)
+        per step (off when of length 0): the messages in range that arrived
+        and that were lost, over all receivers.
     """
     x, y, theta, informed, demanded, target, arrivals = drones
     velocity, update, box, radius, speed, noise, weights, coefficients, regulation = model[:9]
@@ -234,11 +258,16 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     coh_out = np.zeros(0)
     con_out = np.zeros(0)
     sep_out = np.zeros(0)
+    radio_set = np.zeros(6)
+    radio_key = np.zeros(1, np.uint64)
+    sent_out = np.zeros(0, np.int64)
+    lost_out = np.zeros(0, np.int64)
     if real is not None:
-        dynamics, faults_in, swarm_out = real
+        dynamics, faults_in, swarm_out, radio_in = real
         dv_max, omega_max, vel_x, vel_y = dynamics
         fail_at, hazard, wrecks = faults_in
         coh_out, con_out, sep_out = swarm_out
+        radio_set, radio_key, sent_out, lost_out = radio_in
     limited = flocking and (dv_max < math.inf or omega_max < math.pi)
     turning = omega_max < math.pi
     cos_om = math.cos(omega_max)
@@ -253,6 +282,21 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     n_gone = 0
     wreck_pairs_seen = 0.0
     hops = weights.shape[0] - 2  # H: weights are [unused, k_0, ..., k_H]
+    # Radio (messages): the broadcasts of the last delay + 1 steps by slot and
+    # label, each receiver's kept messages (csr) and the senders' grid.
+    radio = flocking and radio_set[0] > 0.0
+    delay = int(radio_set[2]) if radio else 0
+    slots = delay + 1 if radio else 0
+    nr_ = n if radio else 0
+    ring = (np.zeros((slots, nr_)), np.zeros((slots, nr_)), np.zeros((slots, nr_)),
+            np.zeros((slots, nr_)), np.zeros((slots, nr_), np.bool_),
+            np.full((slots, hops, nr_), hops + 1, np.int64))  # fmt: skip
+    cap0 = 16 * nr_ + 16
+    csr = (np.zeros(nr_ + 1, np.int64), np.empty(cap0, np.int64), np.empty(cap0),
+           np.empty(cap0), np.empty(cap0), np.empty(cap0), np.empty(cap0))  # fmt: skip
+    work = (np.empty(nr_, np.int64), np.empty(2, np.int64), np.empty(nr_, np.int64),
+            np.empty(nr_), np.empty(nr_))  # fmt: skip
+    record_radio = sent_out.shape[0] > 0
     sequential = not flocking and update == SEQUENTIAL
     if flocking:  # (the noise variants are the alignment models')
         noise_model = ANGULAR
@@ -302,6 +346,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     # their ratio.
     c_align = r_align = 0.0
     v_max = speed
+    radio_reach = radius
     e_f = 0
     forces = (0.0, 0.0, 0.0, 0.0)
     # A sequential sweep must also find drones that moved earlier in the sweep.
@@ -312,6 +357,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
             coefficients[4], coefficients[5], coefficients[6],
         )  # fmt: skip
         reach = max(radius, r_align, r_att, safety)
+        radio_reach = max(radius, r_align, r_att)
         e_f = math.frexp(max(c_rep, c_att))[1]
         forces = (r_rep, r_att, math.ldexp(c_rep, -e_f) / r_rep,
                   math.ldexp(c_att, -e_f) / (r_att - r_rep))  # fmt: skip
@@ -422,16 +468,32 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                 if detects[p] and alpha[p]:
                     dem[p] = avoid[p]  # avoidance outranks navigation (eq. 15)
         # 4. Layers (failed drones masked out: no one reaches them).
-        if masked:
+        src = 0
+        if radio:  # each drone's, from the messages it kept (slot src: step k - delay)
+            dst = k % slots
+            src = (k + 1) % slots if delay > 0 else dst
+            settings = (radio_set[1], radio_set[4], radio_set[5], int(radio_set[3]),
+                        radio_reach, radius, radio_key[0], hops + 1)  # fmt: skip
+            csr, work, sent_k, lost_k, n_alpha = radio_receive(
+                st, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work
+            )
+            final = ring[5][dst, hops - 1]
             for p in range(n):
-                if gone[p]:
-                    hold[p] = px[p]
-                    px[p] = math.inf
-        n_alpha = layers(st, alpha, layer, box, radius, hops, grid, start, brute, runs, queue)
-        if masked:
-            for p in range(n):
-                if gone[p]:
-                    px[p] = hold[p]
+                layer[p] = final[ids[p]]
+            if record_radio:
+                sent_out[k] = sent_k
+                lost_out[k] = lost_k
+        else:
+            if masked:
+                for p in range(n):
+                    if gone[p]:
+                        hold[p] = px[p]
+                        px[p] = math.inf
+            n_alpha = layers(st, alpha, layer, box, radius, hops, grid, start, brute, runs, queue)
+            if masked:
+                for p in range(n):
+                    if gone[p]:
+                        px[p] = hold[p]
         # 5. Measurements of step k.
         deg = 0.0
         if stop_on_deg or record_deg:
@@ -491,6 +553,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                 if sums[ZERO, p] > 1.0:  # another drone at the same point
                     step2 = 0.0
             best2 = min(best2, step2)
+            if radio:  # alignment and forces from the kept messages instead
+                radio_sums(csr, alpha, gone, ring[5][src, hops - 1], weights, ra2, forces, sums)
             if masked:
                 for p in range(n):
                     if gone[p]:

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from flocknav.kernels.grid import block_runs, cell_index, minimum_image
+from flocknav.kernels.grid import block_runs, cell_index, grid_shape, minimum_image
 from flocknav.kernels.obstacles import point_segment
 from flocknav.kernels.stages import PAD, X, Y, fill_band
 
@@ -317,3 +317,286 @@ def largest_component(s, gone, box, radius, grid, start, brute, runs, label, que
         largest = max(largest, tail)
         c += 1
     return largest
+
+
+# --- Radio: messages with loss, delay, a neighbour limit and sensing noise -----------
+#
+# (docs/realworld.md section 5.) Every random decision of the radio is a
+# counter-based hash of (key, step, receiver, sender, stream) -> a uniform in
+# [0, 1) (splitmix64's finaliser, chained): it depends on no loop order, costs
+# no state, and flocknav.control.link_uniform is the same function in Python.
+# Streams: 0 the loss draw; 1, 2 the received position's Box-Muller pair; 3, 4
+# the received heading's.
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30 = np.uint64(30)
+_S27 = np.uint64(27)
+_S31 = np.uint64(31)
+_S11 = np.uint64(11)
+_TWO_PI = 2.0 * math.pi
+# A Box-Muller radius from a 53-bit uniform is at most sqrt(-2 ln 2^-53) = 8.5717:
+# a received position is never farther than this many sigma_pos from the sent one.
+NOISE_BOUND = 8.6
+
+
+@njit(cache=True, nogil=True)
+def _mix(z):
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    return z ^ (z >> _S31)
+
+
+@njit(cache=True, nogil=True)
+def _chain(h, value):
+    return _mix((h ^ np.uint64(value)) + _GOLDEN)
+
+
+@njit(cache=True, nogil=True)
+def _uniform(h):
+    return float(h >> _S11) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True)
+def link_uniform(key, step, receiver, sender, stream):
+    """The radio's uniform in [0, 1) of one message and stream (see above)."""
+    h = _chain(_chain(_chain(_chain(key, step), receiver), sender), stream)
+    return _uniform(h)
+
+
+@njit(cache=True, nogil=True)
+def _gaussians(hs, stream):
+    """A standard normal pair (Box-Muller) from streams ``stream`` and ``stream + 1``."""
+    u1 = 1.0 - _uniform(_chain(hs, stream))  # in (0, 1]
+    u2 = _uniform(_chain(hs, stream + 1))
+    rho = math.sqrt(-2.0 * math.log(u1))
+    return rho * math.cos(_TWO_PI * u2), rho * math.sin(_TWO_PI * u2)
+
+
+@njit(cache=True, nogil=True)
+def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work):
+    """Stage 4 with radio: this step's messages, received and kept, and the layers from them.
+
+    ``s``, ``ids``, ``alpha``, ``gone``: the sorted state, labels, alpha
+    flags and failed drones (length 0: none) of step k. ``ring``: ``(rx, ry,
+    ru, rv, rok, rcode)``, the broadcasts by slot and label (rcode: int64
+    (slots, H, N), the layer code of every round); slot ``dst`` gets step
+    k's, and the messages read are slot ``src``'s (step k - delay; nothing
+    when ``rok`` is false there). ``radio``: ``(p_loss, sigma_pos,
+    sigma_heading, max_neighbours (0: all), reach R, radius r, key, far)``.
+    ``csr``: ``(off, nj, ndx, ndy, nd2, nu, nv)``, each receiver's kept
+    messages (by sorted position; grown as needed); ``work``: scratch of
+    the sender grid ``(order, cstart, cell, bx, by)``: the senders that
+    broadcast, sorted by cell (labels ``order``, sent positions ``bx, by``).
+
+    Returns ``(csr, delivered, lost, n_alpha)`` and writes ``layer`` codes
+    into ``rcode[dst]`` by label.
+    """
+    rx, ry, ru, rv, rok, rcode = ring
+    p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = radio
+    off, nj, ndx, ndy, nd2, nu, nv = csr
+    order, cstart, cell, bx, by = work
+    n = s.shape[1]
+    px = s[X]
+    py = s[Y]
+    pu = s[2]
+    pv = s[3]
+    hops = rcode.shape[1]
+    # Step k's broadcasts (a failed drone sends nothing).
+    n_alpha = 0
+    for p in range(n):
+        i = ids[p]
+        rx[dst, i] = px[p]
+        ry[dst, i] = py[p]
+        ru[dst, i] = pu[p]
+        rv[dst, i] = pv[p]
+        rok[dst, i] = not _is_gone(gone, p)
+        rcode[dst, 0, i] = 1 if alpha[p] else far
+        if alpha[p]:
+            n_alpha += 1
+    delivered = 0
+    lost = 0
+    off[0] = 0
+    # The senders' grid over their sent positions; a received position is within
+    # NOISE_BOUND sigma_pos of the sent one, so cells of that much more than R
+    # hold every message that can arrive within R.
+    window = reach + NOISE_BOUND * sigma_pos
+    sx = rx[src]
+    sy = ry[src]
+    grid = grid_shape(sx, sy, box, window)
+    mx, my, h, x0, y0 = grid
+    brute = box > 0.0 and mx < 3
+    ncell = 1 if brute else mx * my
+    if cstart.shape[0] < ncell + 1:
+        cstart = np.empty(ncell + 1, np.int64)
+    cstart[: ncell + 1] = 0
+    sending = rok[src]
+    for j in range(n):  # (only the drones that broadcast at step k - delay)
+        c = 0 if brute else cell_index(sx[j], sy[j], mx, my, h, x0, y0)
+        cell[j] = c
+        if sending[j]:
+            cstart[c + 1] += 1
+    for c in range(ncell):
+        cstart[c + 1] += cstart[c]
+    fill = cstart[:ncell].copy()
+    for j in range(n):  # (labels in increasing order within a cell)
+        if sending[j]:
+            c = cell[j]
+            t = fill[c]
+            order[t] = j
+            bx[t] = sx[j]
+            by[t] = sy[j]
+            fill[c] = t + 1
+    reach2 = reach * reach
+    win2 = window * window * (1.0 + 1e-12)  # (then the exact test, as the controller's)
+    lo = np.empty(9, np.int64)
+    hi = np.empty(9, np.int64)
+    shx = np.empty(9)
+    shy = np.empty(9)
+    r2 = radius * radius
+    total = 0
+    for p in range(n):
+        if _is_gone(gone, p):  # a failed drone receives nothing
+            off[p + 1] = total
+            continue
+        i = ids[p]
+        xi = px[p]
+        yi = py[p]
+        hk = _chain(_chain(key, k), i)
+        if brute:
+            nr = 1
+            lo[0] = 0
+            hi[0] = cstart[1]
+        else:
+            nr = block_runs(cell_index(xi, yi, mx, my, h, x0, y0), mx, my, box, cstart,
+                            lo, hi, shx, shy)  # fmt: skip
+        span = 0
+        for r in range(nr):
+            span += hi[r] - lo[r]
+        if total + span > nj.shape[0]:
+            size = 2 * nj.shape[0] + span
+            nj = _grown_int(nj, size, total)
+            ndx = _grown(ndx, size, total)
+            ndy = _grown(ndy, size, total)
+            nd2 = _grown(nd2, size, total)
+            nu = _grown(nu, size, total)
+            nv = _grown(nv, size, total)
+        c0 = total
+        for r in range(nr):
+            for q in range(lo[r], hi[r]):
+                xj = bx[q]
+                yj = by[q]
+                dx = minimum_image(xi - xj, box)
+                dy = minimum_image(yi - yj, box)
+                d2 = dx * dx + dy * dy
+                if d2 > win2:
+                    continue  # (no noise can bring it within reach)
+                j = order[q]
+                if j == i:
+                    continue
+                hs = _chain(hk, j)
+                if sigma_pos > 0.0:
+                    z1, z2 = _gaussians(hs, 1)
+                    xj = xj + sigma_pos * z1
+                    yj = yj + sigma_pos * z2
+                    dx = minimum_image(xi - xj, box)
+                    dy = minimum_image(yi - yj, box)
+                    d2 = dx * dx + dy * dy
+                if not (d2 > 0.0 and (d2 <= reach2 or math.sqrt(d2) <= reach)):
+                    continue  # out of range: neither delivered nor lost
+                if p_loss > 0.0 and _uniform(_chain(hs, 0)) < p_loss:
+                    lost += 1
+                    continue
+                delivered += 1
+                hu = ru[src, j]
+                hv = rv[src, j]
+                if sigma_heading > 0.0:
+                    z3, _ = _gaussians(hs, 3)
+                    dt = sigma_heading * z3
+                    cd = math.cos(dt)
+                    sd = math.sin(dt)
+                    hu, hv = hu * cd - hv * sd, hu * sd + hv * cd
+                nj[total] = j
+                ndx[total] = dx
+                ndy[total] = dy
+                nd2[total] = d2
+                nu[total] = hu
+                nv[total] = hv
+                total += 1
+        if max_nb > 0 and total - c0 > max_nb:  # the nearest K: by distance, then label
+            for t in range(c0, c0 + max_nb):
+                best = t
+                for e in range(t + 1, total):
+                    if nd2[e] < nd2[best] or (nd2[e] == nd2[best] and nj[e] < nj[best]):
+                        best = e
+                if best != t:
+                    nj[t], nj[best] = nj[best], nj[t]
+                    ndx[t], ndx[best] = ndx[best], ndx[t]
+                    ndy[t], ndy[best] = ndy[best], ndy[t]
+                    nd2[t], nd2[best] = nd2[best], nd2[t]
+                    nu[t], nu[best] = nu[best], nu[t]
+                    nv[t], nv[best] = nv[best], nv[t]
+            total = c0 + max_nb
+        off[p + 1] = total
+    # The layers: H - 1 relay rounds, round r from the senders' round r - 1 of
+    # step k - delay (of this step when there is no delay: src == dst).
+    for rnd in range(1, hops):
+        for p in range(n):
+            i = ids[p]
+            if alpha[p] or _is_gone(gone, p):
+                rcode[dst, rnd, i] = 1 if alpha[p] else far
+                continue
+            best = far
+            for e in range(off[p], off[p + 1]):
+                if nd2[e] <= r2:
+                    best = min(best, rcode[src, rnd - 1, nj[e]])
+            rcode[dst, rnd, i] = min(far, best + 1)
+    return (off, nj, ndx, ndy, nd2, nu, nv), (order, cstart, cell, bx, by), delivered, lost, n_alpha
+
+
+@njit(cache=True, nogil=True)
+def _grown(a, size, keep):
+    b = np.empty(size)
+    b[:keep] = a[:keep]
+    return b
+
+
+@njit(cache=True, nogil=True)
+def _grown_int(a, size, keep):
+    b = np.empty(size, np.int64)
+    b[:keep] = a[:keep]
+    return b
+
+
+@njit(cache=True, nogil=True)
+def radio_sums(csr, alpha, gone, code, weights, ra2, forces, out):
+    """Eq. 16-17 from each drone's kept messages: writes rows ``SA, CA, FX, FY`` of ``out``.
+
+    ``code``: int64 (N,) by label, the layer each sender broadcast in its last
+    round (its weight); ``forces`` as for :func:`_flight_sums`.
+    """
+    off, nj, ndx, ndy, nd2, nu, nv = csr
+    r_rep, r_att, k_rep, k_att = forces
+    n = off.shape[0] - 1
+    for p in range(n):
+        sa = 0.0
+        ca = 0.0
+        fx = 0.0
+        fy = 0.0
+        if not (alpha[p] or _is_gone(gone, p)):
+            for e in range(off[p], off[p + 1]):
+                d2 = nd2[e]
+                if d2 <= ra2:
+                    w = weights[code[nj[e]]]
+                    ca += w * nu[e]
+                    sa += w * nv[e]
+                d = math.sqrt(d2)
+                if d <= r_att:
+                    f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
+                    fx += f * ndx[e]
+                    fy += f * ndy[e]
+        out[SA, p] = sa
+        out[CA, p] = ca
+        out[FX, p] = fx
+        out[FY, p] = fy

@@ -1,0 +1,258 @@
+"""Radio conditions of flights (docs/realworld.md section 5; SPEC section 13).
+
+Loss, delay, the nearest K messages and sensing noise, in the compiled
+engine: defaults bit for bit, total loss, the delay against the numpy oracle
+of tests/test_control.py given the engine's own loss decisions, the hash and
+the noise's statistics, the message counts, bad input. (The agreement with
+N controllers flown drone by drone is in tests/test_control.py.)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy import stats
+from typer.testing import CliRunner
+
+from flocknav import RunParams, control, trial_seed
+from flocknav.cli import app
+from flocknav.control import arrives, link_uniform
+from flocknav.kernels import flocking
+from flocknav.navigation import (
+    FlockingParams,
+    Scenario,
+    avoidance_scenario,
+    initial_flock,
+    navigation_scenario,
+    radio_key,
+    run_flight,
+)
+from flocknav.scenarios.paths import ConstantHeading
+from flocknav.setups import build
+from tests import oracle
+from tests.test_control import MASKED, oracle_flight, wrap
+
+runner = CliRunner()
+TOL = 1e-12
+
+
+def _same(a, b):
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.headings, b.headings)
+    assert np.array_equal(a.series.layer_counts, b.series.layer_counts)
+    assert a.min_distance == b.min_distance and a.drone_collisions == b.drone_collisions
+
+
+def _run(params, scenario, steps, seed=2, trial=5):
+    run = RunParams(threshold=None, max_steps=steps, record_every=1)
+    return run_flight(params, scenario, seed=seed, trial=trial, run=run)
+
+
+# --- defaults ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("scenario", [navigation_scenario(), avoidance_scenario()])
+def test_explicit_defaults_are_the_plain_flight_bit_for_bit(scenario):
+    scenario = replace(scenario, max_steps=400)
+    plain = run_flight(FlockingParams(), scenario, seed=4, trial=2)
+    explicit = FlockingParams(p_loss=0.0, delay=0, max_neighbours=None, sigma_pos=0.0,
+                              sigma_heading=0.0)  # fmt: skip
+    assert not explicit.radio and explicit.max_neighbours == 0
+    _same(plain, run_flight(explicit, scenario, seed=4, trial=2))
+    assert plain.series.delivered is None and plain.messages_delivered == 0
+
+
+def test_a_radio_that_changes_nothing_flies_the_ideal_flight():
+    """Radio on (K = N keeps every message): the whole radio pipeline, to rounding."""
+    params = FlockingParams(noise=0.2)
+    scenario = replace(navigation_scenario(), max_steps=300)
+    ideal = _run(params, scenario, 300)
+    radio = _run(replace(params, max_neighbours=params.agents), scenario, 300)
+    assert oracle.rounded_position_error(radio.recording.positions,
+                                         ideal.recording.positions, 0.0).max() < TOL  # fmt: skip
+    assert (radio.recording.layers == ideal.recording.layers).all()
+    assert radio.messages_lost == 0 and radio.messages_delivered > 0
+
+
+def test_sensing_noise_zero_is_no_sensing_noise_bit_for_bit():
+    scenario = replace(navigation_scenario(), max_steps=200)
+    lossy = FlockingParams(p_loss=0.25, delay=1)
+    explicit = replace(lossy, sigma_pos=0.0, sigma_heading=0.0)
+    _same(_run(lossy, scenario, 200), _run(explicit, scenario, 200))
+    # ... and the radio's key leaves the flight's own stream alone: with every
+    # message lost from the start nobody hears anyone in either flight.
+    assert _run(replace(lossy, p_loss=1.0), scenario, 200).messages_delivered == 0
+
+
+# --- loss ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_total_loss_followers_fly_straight(delay):
+    """p_loss = 1: nobody hears anybody; a follower keeps its heading and feels no force."""
+    params = FlockingParams(noise=0.0, p_loss=1.0, delay=delay)
+    scenario = replace(navigation_scenario(), max_steps=120)
+    r = _run(params, scenario, 120)
+    step = np.diff(r.recording.positions, axis=0)[:, params.informed :]
+    h0 = r.recording.headings[0, params.informed :]
+    speed = min(params.c_align * params.speed, params.v_max)
+    want = speed * np.stack([np.cos(h0), np.sin(h0)], axis=-1)
+    assert np.abs(step - want[None]).max() < 1e-15
+    # Every follower is gamma (no alpha message arrives), the informed drone alpha.
+    layers = r.recording.layers[:, params.informed :]
+    assert (layers == 3).all() and (r.recording.layers[:, 0] == 1).all()
+    assert r.messages_delivered == 0 and r.messages_lost > 0
+    if delay:
+        assert (r.series.lost[:delay] == 0).all()  # nothing was sent yet
+
+
+def test_the_loss_rate_is_p_loss():
+    params = FlockingParams(agents=40, p_loss=0.3)
+    scenario = replace(navigation_scenario(), max_steps=300)
+    r = _run(params, scenario, 300)
+    total = r.messages_delivered + r.messages_lost
+    assert total > 20_000
+    assert abs(r.messages_lost / total - 0.3) < 4 * math.sqrt(0.3 * 0.7 / total)
+    assert r.series.delivered.sum() == r.messages_delivered
+    assert r.outcome()["messages_lost"] == r.messages_lost
+
+
+# --- delay and loss against the oracle ------------------------------------------------
+
+
+def engine_mask(params, scenario, steps, seed, trial):
+    """The engine's loss decisions arrive[k, i, j], recomputed from its hash."""
+    rng = np.random.default_rng(trial_seed(seed, trial))
+    initial_flock(params, scenario, rng)
+    key = radio_key(rng)
+    n = params.agents
+    return np.array(
+        [[[arrives(key, k, i, j, params.p_loss) for j in range(n)] for i in range(n)]
+         for k in range(steps)]
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(("p_loss", "delay"), [(0.0, 2), (0.3, 1), (0.5, 3), (0.3, 0)])
+@pytest.mark.parametrize("case", ["navigation", "avoid-regulation-off", "hops-3", "periodic"])
+def test_delay_and_loss_match_the_oracle(case, p_loss, delay):
+    """A drone aligns with the headings of step k - delay (the oracle, the same history)."""
+    params, scenario = MASKED[case]
+    params = replace(params, p_loss=p_loss, delay=delay)
+    steps = 150
+    arrive = engine_mask(params, scenario, steps, seed=2, trial=5)
+    want = oracle_flight(params, scenario, steps, arrive, delay, seed=2, trial=5)
+    got = _run(params, scenario, steps).recording
+    box = float(params.box or 0.0)
+    assert oracle.rounded_position_error(got.positions, want[0], box).max() < TOL
+    assert np.abs(wrap(got.headings - want[1])).max() < TOL
+    assert (got.layers[:steps] == want[2]).all()
+
+
+def test_a_delayed_alpha_message_decides_the_layer():
+    """Two drones: the follower is beta once the leader's message of step k - d arrives."""
+    scenario = Scenario(path=ConstantHeading(0.0), informed_start=(0.0, 0.0),
+                        start_region=(0.5, -0.01, 0.51, 0.01), start_heading=0.0,
+                        max_steps=10, laps=0)  # fmt: skip
+    r = _run(FlockingParams(agents=2, noise=0.0, delay=3), scenario, 10)
+    assert list(r.recording.layers[:6, 1]) == [3, 3, 3, 2, 2, 2]
+
+
+# --- max_neighbours ---------------------------------------------------------------------
+
+
+def test_max_neighbours_bounds_the_messages_used():
+    """K = 1: a drone aligns with its nearest message only (a chain, not a flock)."""
+    params = FlockingParams(agents=30)
+    scenario = replace(navigation_scenario(), max_steps=300)
+    one = _run(replace(params, max_neighbours=1), scenario, 300)
+    all_ = _run(params, scenario, 300)
+    assert np.abs(one.recording.positions - all_.recording.positions).max() > 1e-3
+    # The delivered count is of the messages received, before the K nearest are kept.
+    assert one.messages_delivered > 30 * 301
+
+
+# --- sensing noise ----------------------------------------------------------------------
+
+
+def test_the_hash_is_the_controllers_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        key = int(rng.integers(0, 2**63)) * 2 + int(rng.integers(0, 2))
+        args = (int(rng.integers(0, 10**6)), int(rng.integers(0, 10**5)),
+                int(rng.integers(0, 10**5)), int(rng.integers(0, 5)))  # fmt: skip
+        assert flocking.link_uniform(np.uint64(key), *args) == link_uniform(key, *args)
+
+
+def test_the_sensing_noise_is_gaussian():
+    """The received positions' errors (per axis) and heading turns: N(0, 1) after scaling."""
+    key = radio_key(np.random.default_rng(7))
+    z = np.array([control._gaussians(key, 5, i, j, s)
+                  for i in range(60) for j in range(60) for s in (1, 3)])  # fmt: skip
+    for i, j, s in ((0, 1, 1), (7, 3, 3), (59, 58, 1)):  # the engine's, to the last bit
+        h = np.uint64(key)
+        for value in (5, i, j):
+            h = np.uint64(flocking._chain(h, value))
+        assert flocking._gaussians(h, s) == control._gaussians(key, 5, i, j, s)
+    x, y, h = z[0::2, 0], z[0::2, 1], z[1::2, 0]
+    for sample in (x, y, h):
+        assert stats.kstest(sample, "norm").pvalue > 1e-3
+    assert abs(np.corrcoef(x, y)[0, 1]) < 0.05
+    assert np.abs(z).max() <= flocking.NOISE_BOUND
+
+
+def test_sensing_noise_reaches_the_flight():
+    """A still leader and a follower 0.5 east (v0 = 0): repulsion through noisy positions."""
+    scenario = Scenario(path=ConstantHeading(0.0), informed_start=(0.0, 0.0),
+                        start_region=(0.5, -1e-9, 0.5 + 1e-9, 1e-9), start_heading=0.0,
+                        max_steps=40, laps=0)  # fmt: skip
+    base = FlockingParams(agents=2, noise=0.0, speed=0.0)
+    quiet = _run(base, scenario, 40)
+    noisy = _run(replace(base, sigma_pos=0.05), scenario, 40)
+    assert np.abs(np.diff(quiet.recording.positions[:, 1, 1])).max() < 1e-8
+    assert np.abs(np.diff(noisy.recording.positions[:, 1, 1])).max() > 1e-4
+    assert (noisy.recording.positions[:, 0] == 0.0).all()  # the leader stays put
+
+
+# --- set-ups and bad input -------------------------------------------------------------
+
+
+def test_keys_reach_the_params():
+    params, _ = build("avoid", {"p_loss": 0.2, "delay": 3, "max_neighbours": 7,
+                                       "sigma_pos": 0.01, "sigma_heading": 0.02})  # fmt: skip
+    assert (params.p_loss, params.delay, params.max_neighbours) == (0.2, 3, 7)
+    assert (params.sigma_pos, params.sigma_heading) == (0.01, 0.02)
+    result = runner.invoke(app, ["avoid", "--trials", "1", "--quiet", "--json", "--p-loss", "0.2",
+                                 "--delay", "2", "--max-neighbours", "5", "--sigma-pos", "0.01",
+                                 "--sigma-heading", "0.01"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        (["--p-loss", "1.5"], "p_loss"),
+        (["--p-loss", "-0.1"], "p_loss"),
+        (["--delay", "-1"], "delay"),
+        (["--delay", "301"], "delay"),
+        (["--max-neighbours", "-1"], "max_neighbours"),
+        (["--sigma-pos", "-0.1"], "sigma_pos"),
+        (["--sigma-pos", "nan"], "sigma_pos"),
+        (["--sigma-heading", "-1"], "sigma_heading"),
+    ],
+)
+def test_cli_bad_inputs_exit_2_with_one_line(args, name):
+    result = runner.invoke(app, ["avoid", "--trials", "1", "--quiet", *args])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {name}"), result.stderr
+    assert "Traceback" not in result.output
+
+
+def test_a_delay_longer_than_the_run_is_refused():
+    with pytest.raises(ValueError, match=r"^delay: got 11, must be <= max_steps \(10\)$"):
+        run_flight(FlockingParams(delay=11), replace(navigation_scenario(), max_steps=10))
+    with pytest.raises(ValueError, match=r"^max_neighbours: got -2, must be an integer >= 1"):
+        FlockingParams(max_neighbours=-2)
