@@ -173,3 +173,15 @@ def test_outcome_files_are_replaced_atomically(tmp_path):
     outcome = EXPERIMENTS["fig7"](Settings(quick=True))
     write_outcome(outcome, tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig7.json", "fig7.parquet", "fig7.png"]
+
+
+def test_beyond_the_paper_reports_with_one_trial(tmp_path):
+    """One trial a point has no standard error: the report says so instead of failing."""
+    result = runner.invoke(
+        app, ["reproduce", "hierarchy", "robustness", "--quick", "--trials", "1", "--out",
+              str(tmp_path), "--quiet"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    report = (tmp_path / "report.md").read_text()
+    assert "# flocknav: beyond the paper" in report
+    assert "no error with one trial" in report and "± n/a" in report

@@ -85,6 +85,20 @@ def test_resume_continues_the_same_study(tmp_path):
     assert len(optimise(SPACE, bowl, budget=4, seed=0, storage=db).trials) == 6
 
 
+def test_a_killed_evaluation_is_redrawn_on_resume(tmp_path):
+    """An evaluation left "running" by a killed process is redone, not a spent draw."""
+    import optuna
+
+    db = tmp_path / "study.db"
+    optimise(SPACE, bowl, budget=2, seed=0, storage=db)
+    study = optuna.load_study(study_name="flocknav-tune", storage=f"sqlite:///{db}")
+    study.ask(SPACE.distributions())  # as if killed in the middle of evaluation 3
+    resumed = optimise(SPACE, bowl, budget=5, seed=0, storage=db)
+    straight = optimise(SPACE, bowl, budget=5, seed=0)
+    done = [t.params for t in resumed.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert done == [t.params for t in straight.trials]
+
+
 def test_a_mismatched_study_file_is_refused(tmp_path):
     db = tmp_path / "study.db"
     optimise(SPACE, bowl, budget=2, seed=0, storage=db, spec={"trials": 5})
@@ -335,6 +349,13 @@ BASE = ["tune", "align", "--set", "agents=30", "--set", "max_steps=400", "--tria
         (["--params", "k_alpha", "--sampler", "grid"], "sampler: got 'grid'"),
         (["--params", "k_alpha", "--out", "x.txt"], "out: got 'x.txt'"),
         (["--params", "k_alpha", "--set", "agents=many"], "agents: got 'many'"),
+        (["--params", "k_alpha", "--set", "agents=40"], "set: agents given twice"),
+        (["--params", "radius=-1:2"], "params: the bounds of radius reach invalid values"),
+        (
+            ["--params", "hop_weights=1.01:1e300", "--set", "hops=3"],
+            "params: the bounds of hop_weights",
+        ),
+        (["--params", "k_alpha", "--plot", "s.db", "--study", "s.db"], "plot: got 's.db'"),
     ],
 )
 def test_cli_bad_inputs_exit_2_with_one_line(args, message):

@@ -1196,6 +1196,11 @@ def tune_command(
             _check_figure("plot", plot)
         if study is not None:
             check_writable("study", study)
+            for option, path in (("out", out), ("plot", plot)):
+                if path is not None and path.resolve() == study.resolve():
+                    raise ValueError(
+                        f"{option}: got {str(path)!r}, the --study file itself; give another file"
+                    )
         spec = tuning.study_spec(kind, fixed, space, goal, trials, seed, sampler)
         tuning.open_study(study, spec, goal.direction)  # another tuning's file: refused now
         if scheduler is not None:

@@ -111,6 +111,14 @@ def columns(*objects: Any) -> dict[str, Any]:
     return out
 
 
+def _shown(value: Any) -> str:
+    """A number as an error message shows it (``repr`` where it is no float)."""
+    try:
+        return f"{float(value):g}"
+    except (TypeError, ValueError, OverflowError):
+        return repr(value)
+
+
 def check_hops(params: Any) -> tuple[float, ...]:
     """Check ``hops`` and ``hop_weights`` and return the hop weights as floats.
 
@@ -137,7 +145,7 @@ def check_hops(params: Any) -> tuple[float, ...]:
                 f"k_{hops} > 0 (k_alpha, k_beta, k_gamma are the weights of hops = 2)"
             )
         return ()
-    shown = ",".join(f"{w:g}" if isinstance(w, numbers.Real) else repr(w) for w in weights)
+    shown = ",".join(_shown(w) for w in weights)
     if len(weights) != hops + 1:
         raise ValueError(
             f"hop_weights: got {len(weights)} weights ({shown}), must be hops + 1 = {hops + 1}"
@@ -244,7 +252,10 @@ def check_real(
     allowed = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
     ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
     if ok:
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # an integer beyond the floats
+            v = math.inf
         ok = (
             math.isfinite(v)
             and (gt is None or v > gt)

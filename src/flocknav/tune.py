@@ -364,6 +364,8 @@ def parse_set(kind: str, items: Sequence[str]) -> dict[str, Any]:
         except (KeyError, ValueError):
             noun = {bool: "true or false", int: "an integer", float: "a number"}[want]
             raise ValueError(f"{key}: got {text!r}, must be {noun}") from None
+        if key in out and out[key] != value:
+            raise ValueError(f"set: {key} given twice ({out[key]!r} and {value!r}), give it once")
         out[key] = value
     return out
 
@@ -640,6 +642,11 @@ def optimise(
     distributions = space.distributions()
     fail = optuna.trial.TrialState.FAIL
     failures = 0
+    # An evaluation still "running" in the file was cut off by a killed process (one
+    # tuning a study at a time): it counts as interrupted, and its candidate is redrawn.
+    for stale in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        study._storage.set_trial_user_attr(stale._trial_id, "interrupted", True)
+        study.tell(stale.number, state=fail)
 
     def best() -> float | None:
         done = completed(study)
@@ -959,8 +966,9 @@ def check_setup(kind: str, fixed: Mapping[str, Any], space: Space) -> None:
     """Refuse, before any work, fixed options and a space that make no valid set-up
     anywhere inside the bounds (tried at 10, 30, 50, 70 and 90% of every range: a bad
     fixed value, a model that fixes the tuned weights, weights and hop_weights
-    together ...). Some invalid candidates (r_rep >= r_att) are fine: they are
-    recorded as failed and skipped."""
+    together ...), and bounds whose ends leave a key's own valid range (agents < 1,
+    r_rep >= a fixed r_att, infinite hop weights). Other invalid candidates (r_rep >=
+    r_att, both tuned) are fine: they are recorded as failed and skipped."""
     middle = space.middle()
     try:
         build(kind, {**fixed, **middle})
@@ -968,17 +976,45 @@ def check_setup(kind: str, fixed: Mapping[str, Any], space: Space) -> None:
         for at in (0.1, 0.3, 0.7, 0.9):
             try:
                 build(kind, {**fixed, **space.middle(at)})
-                return
+                break
             except ValueError:
                 pass
+        else:
+            _refuse_fixed(kind, fixed, middle, exc)
+    for name in space.names:
+        _check_ends(kind, fixed, space, name, space.names)
+
+
+def _refuse_fixed(kind: str, fixed: Mapping[str, Any], middle: Mapping[str, Any],
+                  exc: ValueError) -> None:  # fmt: skip
+    """Refuse the fixed options, or the space, that make no valid set-up anywhere."""
+    try:
+        build(kind, dict(fixed))
+    except ValueError:
+        raise exc from None  # the fixed options are at fault
+    raise ValueError(
+        f"params: the candidate {middle} at the middle of the bounds is not a valid "
+        f"{kind} set-up ({exc})"
+    ) from None
+
+
+def _check_ends(kind: str, fixed: Mapping[str, Any], space: Space, name: str,
+                names: list[str]) -> None:  # fmt: skip
+    """Refuse bounds of ``name`` whose ends are outside its own valid range (an error that
+    names it and no other tuned key), the other keys at the middle of their bounds."""
+    others = [n for n in names if n != name]
+    for at in (0.0, 1.0):
+        ends = space.middle(0.5)
+        ends[name] = space.middle(at)[name]
         try:
-            build(kind, dict(fixed))
-        except ValueError:
-            raise exc from None  # the fixed options are at fault
-        raise ValueError(
-            f"params: the candidate {middle} at the middle of the bounds is not a valid "
-            f"{kind} set-up ({exc})"
-        ) from None
+            build(kind, {**fixed, **ends})
+        except ValueError as exc:
+            text = str(exc)
+            if text.startswith(name) and not any(o in text for o in others):
+                raise ValueError(
+                    f"params: the bounds of {name} reach invalid values ({text}); keep them "
+                    "inside its valid range"
+                ) from None
 
 
 # --- the figure -----------------------------------------------------------------

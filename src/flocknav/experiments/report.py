@@ -156,9 +156,11 @@ def _highlights(name: str, s: Any) -> list[str]:
     return []
 
 
-def _verdict(diff: float, sem: float, better: str, unit: str, base: float) -> str:
+def _verdict(diff: float, sem: float | None, better: str, unit: str, base: float) -> str:
     """Whether a paired difference is measurable (beyond two standard errors)."""
-    if math.isnan(sem) or abs(diff) <= 2 * sem:  # (NaN: too few trials to tell)
+    if sem is None or math.isnan(sem):  # (one trial: no error, null in the JSON)
+        return f"no error with one trial ({diff:+.1f} {unit})"
+    if abs(diff) <= 2 * sem:
         return f"no measurable difference ({diff:+.1f} ± {sem:.1f} {unit})"
     helps = diff < 0 if better == "lower" else diff > 0
     share = f", {100 * abs(diff) / base:.0f} %" if base else ""
@@ -192,7 +194,7 @@ def _hierarchy(s: dict[str, Any]) -> list[str]:
     for title, models, better, unit in parts:
         paper, tuned = models["wvem-paper"], models["wvem-tuned"]
         rows = [f"{LABELS[m]} ({weights(models[m]['weights'])}): {models[m]['mean']:.1f} ± "
-                f"{models[m]['sem']:.1f}" for m in MODELS]  # fmt: skip
+                f"{_fmt(models[m]['sem'], 1)}" for m in MODELS]  # fmt: skip
         lines.append(f"{title}: " + "; ".join(rows) + ".")
         against_paper = _verdict(
             tuned["minus_wvem-paper"], tuned["minus_wvem-paper_sem"], better, unit, paper["mean"]
@@ -246,11 +248,17 @@ def _holds(rows: list[dict[str, Any]], column: str, share: float = 0.9) -> str:
     """The last value up to which ``column`` stays >= share x its first value."""
     first = rows[0][column]
     last = rows[0]["value"]
-    for r in rows[1:]:
+    for k, r in enumerate(rows[1:]):
         if r[column] < share * first:
+            if k == 0:
+                return f"at no value above {last:g} ({r[column]:.1f} already at {r['value']:g})"
             return f"up to {last:g} (then {r[column]:.1f} at {r['value']:g})"
         last = r["value"]
     return f"over the whole range (to {last:g}: {rows[-1][column]:.1f})"
+
+
+def _percent(v: float | None) -> str:
+    return "n/a" if v is None else f"{100 * v:.0f} %"
 
 
 def _robustness(s: dict[str, Any]) -> list[str]:
@@ -286,7 +294,7 @@ def _robustness(s: dict[str, Any]) -> list[str]:
         lines.append(
             f"{model}, the informed drone failing at step {f['fail_step']} (half an ideal lap; "
             f"ideal followers {f['ideal']['followers']:.1f}): the largest live group at the end "
-            f"holds {100 * f['connectivity']:.0f} % ± {100 * f['connectivity_sem']:.0f} % of "
+            f"holds {100 * f['connectivity']:.0f} % ± {_percent(f['connectivity_sem'])} of "
             f"the live drones, cohesion {f['cohesion']:.2f}; path error over the next 200 steps "
             f"{f['path_error']:.2f} against {f['ideal']['path_error']:.2f} for a whole ideal lap."
         )

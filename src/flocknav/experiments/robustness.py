@@ -140,12 +140,14 @@ def run_robustness(settings: Settings) -> Outcome:
 def _figure(summary: dict[str, Any]) -> Any:
     import matplotlib.pyplot as plt
 
-    panels = [("p_loss", "followers", "followers (of 14)"), ("delay", "followers", None),
-              ("a_max", "obstacle_collisions", "moves into the wall"),
+    panels = [("p_loss", "followers", "followers (of 14)"),
+              ("delay", "followers", "followers (of 14)"),
+              ("a_max", "drone_collisions", "drone pair-steps closer than safety"),
               ("p_loss", "path_error", "path error (centroid to path)"),
-              ("delay", "path_error", None), ("a_max", "dis_0", "Dis (eq. 24)")]  # fmt: skip
+              ("delay", "path_error", "path error (centroid to path)"),
+              ("a_max", "dis_0", "Dis (eq. 24)")]  # fmt: skip
     fig, axes = plt.subplots(2, 4, figsize=(17, 7))
-    for ax, (name, column, ylabel) in zip(axes[:, :3].T.ravel(), panels, strict=True):
+    for ax, (name, column, ylabel) in zip(axes[:, :3].ravel(), panels, strict=True):
         if name not in summary:
             ax.set_axis_off()
             ax.text(0.5, 0.5, f"{name}: no radio conditions in this version", ha="center")
@@ -157,8 +159,8 @@ def _figure(summary: dict[str, Any]) -> Any:
                         yerr=[r[f"{column}_sem"] for r in rows], marker="o", capsize=3,
                         label=model)  # fmt: skip
             ax.set_xticks(range(len(rows)), labels)
-        ax.set_xlabel(name)
-        ax.set_ylabel(ylabel or column)
+        ax.set_xlabel(name + (" (steps)" if name == "delay" else ""))
+        ax.set_ylabel(ylabel)
         ax.legend(fontsize="small")
     fail = summary["failure"]
     last = (("connectivity", "largest live group at the end"),
