@@ -664,14 +664,42 @@ def _resolve_flight(
     return params, {**batch, "scenario": scenario}
 
 
+# The real-world conditions a flight header shows when they are not at their default.
+_CONDITIONS = ("a_max", "omega_max", "dt", "hazard", "p_loss", "delay", "max_neighbours",
+               "sigma_pos", "sigma_heading")  # fmt: skip
+
+
 def _flight_header(command: str, params: Any, batch: dict[str, Any]) -> list[str]:
+    from dataclasses import fields
+
+    defaults = {f.name: f.default for f in fields(params)}
+    changed = [f"{k} = {getattr(params, k):g}" for k in _CONDITIONS
+               if getattr(params, k) != defaults[k]]  # fmt: skip
+    failures = batch["scenario"].failures
+    if failures:
+        changed.append("failures " + ",".join(f"{d}:{k}" for d, k in failures))
     return [
         f"flocknav {command}: N = {params.agents}  v0 = {params.speed:g}  r = {params.radius:g}  "
         f"eta = {params.noise:g}  {weights_text(params)}  "
         f"regulation {'on' if params.regulation else 'off'}",
+        *([f"  conditions       {'  '.join(changed)}  (docs/realworld.md)"] if changed else []),
         f"  trials           {batch['trials']} (seed {batch['seed']}, {batch['workers']} worker"
         f"{'s' if batch['workers'] > 1 else ''})",
     ]
+
+
+def _condition_lines(s: dict[str, Any]) -> list[str]:
+    """The radio's and the failures' totals, where there were any."""
+    lines = []
+    sent = s["messages_delivered"] + s["messages_lost"]
+    if sent:
+        share = 100 * s["messages_lost"] / sent
+        lines.append(f"  radio            {s['messages_delivered']} messages delivered, "
+                     f"{s['messages_lost']} lost ({share:.1f} %)")  # fmt: skip
+    if s["failed"]:
+        lines.append(f"  failures         {s['failed']} drones failed; {s['failed_collisions']} "
+                     "pair-steps of a live drone closer than safety to a failed one")  # fmt: skip
+    return lines
 
 
 def _navigate(options: dict[str, Any]) -> None:
@@ -782,6 +810,7 @@ def _fly(
             *details(params, batch, s),
             f"  closest drones   {s['min_distance']:.4f}  ({s['drone_collisions']} pair-steps "
             f"closer than {scenario.safety:g})",
+            *_condition_lines(s),
             f"  wall time        {s['seconds']:.2f} s",
             *files,
         ]
@@ -859,7 +888,7 @@ def reproduce(
     names: Annotated[
         list[str] | None,
         typer.Argument(
-            help="table1, fig3 ... fig10, vicsek1995, chate2004, hierarchy, or all",
+            help="table1, fig3 ... fig10, vicsek1995, chate2004, hierarchy, robustness, or all",
             show_default=False,
         ),
     ] = None,

@@ -951,6 +951,8 @@ class Flights:
             "drone_collisions": sum(r.drone_collisions for r in self.results),
             "failed": sum(r.failed for r in self.results),
             "failed_collisions": sum(r.failed_collisions for r in self.results),
+            "messages_delivered": sum(r.messages_delivered for r in self.results),
+            "messages_lost": sum(r.messages_lost for r in self.results),
             "cohesion_mean": float(np.nanmean([r.cohesion for r in self.results]))
             if any(np.isfinite(r.cohesion) for r in self.results) else math.nan,
             "connectivity_mean": float(np.nanmean([r.connectivity for r in self.results]))
