@@ -417,7 +417,7 @@ def test_controllers_with_the_engines_radio_fly_the_engines_flight(case):
     if params.p_loss > 0:
         assert counts[:, 1].sum() > 0
     # The radio matters: the ideal flight is another one.
-    ideal = run_flight(replace(params, p_loss=0.0, delay=0, max_neighbours=0, sigma_pos=0.0,
+    ideal = run_flight(replace(params, p_loss=0.0, delay=0, max_neighbours=None, sigma_pos=0.0,
                                sigma_heading=0.0), scenario, seed=3, trial=1, run=run)  # fmt: skip
     assert np.abs(ideal.recording.positions - rec.positions).max() > 1e-6
 

@@ -60,7 +60,7 @@ def test_explicit_defaults_are_the_plain_flight_bit_for_bit(scenario):
     plain = run_flight(FlockingParams(), scenario, seed=4, trial=2)
     explicit = FlockingParams(p_loss=0.0, delay=0, max_neighbours=None, sigma_pos=0.0,
                               sigma_heading=0.0)  # fmt: skip
-    assert not explicit.radio and explicit.max_neighbours == 0
+    assert not explicit.radio and explicit.max_neighbours is None
     _same(plain, run_flight(explicit, scenario, seed=4, trial=2))
     assert plain.series.delivered is None and plain.messages_delivered == 0
 
@@ -238,6 +238,7 @@ def test_keys_reach_the_params():
         (["--delay", "-1"], "delay"),
         (["--delay", "301"], "delay"),
         (["--max-neighbours", "-1"], "max_neighbours"),
+        (["--max-neighbours", "0"], "max_neighbours"),
         (["--sigma-pos", "-0.1"], "sigma_pos"),
         (["--sigma-pos", "nan"], "sigma_pos"),
         (["--sigma-heading", "-1"], "sigma_heading"),

@@ -78,7 +78,7 @@ class FlockingParams:
             directed message is lost, independently per message and step.
         delay: a message arrives this many steps after it was sent (>= 0).
         max_neighbours: a drone uses at most the nearest this many of the
-            messages it received (0 or None: all).
+            messages it received (None: all).
         sigma_pos, sigma_heading: sensing noise of every received message:
             a Gaussian error of this standard deviation on each coordinate
             of the position, and a Gaussian turn (radians) of the heading.
@@ -110,7 +110,7 @@ class FlockingParams:
     hazard: float = 0.0
     p_loss: float = 0.0
     delay: int = 0
-    max_neighbours: int = 0
+    max_neighbours: int | None = None
     sigma_pos: float = 0.0
     sigma_heading: float = 0.0
 
@@ -152,14 +152,11 @@ class FlockingParams:
         check_real("hazard", self.hazard, ge=0.0, le=1.0)
         check_real("p_loss", self.p_loss, ge=0.0, le=1.0)
         check_int("delay", self.delay, minimum=0)
-        if self.max_neighbours is None:
-            object.__setattr__(self, "max_neighbours", 0)
         k = self.max_neighbours
-        if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k < 0:
-            raise ValueError(
-                f"max_neighbours: got {k!r}, must be an integer >= 1 (0 or None: unlimited)"
-            )
-        object.__setattr__(self, "max_neighbours", int(k))
+        if k is not None:
+            if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k < 1:
+                raise ValueError(f"max_neighbours: got {k!r}, must be an integer >= 1 (None: all)")
+            object.__setattr__(self, "max_neighbours", int(k))
         object.__setattr__(self, "delay", int(self.delay))
         check_real("sigma_pos", self.sigma_pos, ge=0.0)
         check_real("sigma_heading", self.sigma_heading, ge=0.0)
@@ -188,7 +185,7 @@ class FlockingParams:
         return (
             self.p_loss > 0.0
             or self.delay > 0
-            or self.max_neighbours > 0
+            or self.max_neighbours is not None
             or self.sigma_pos > 0.0
             or self.sigma_heading > 0.0
         )
@@ -800,7 +797,7 @@ def _conditions(
             1.0 if params.radio else 0.0,
             params.p_loss,
             float(params.delay),
-            float(params.max_neighbours),
+            float(params.max_neighbours or 0),  # (0: all)
             params.sigma_pos,
             params.sigma_heading,
         ]
