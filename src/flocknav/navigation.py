@@ -532,6 +532,7 @@ class FlightResult:
         messages_delivered, messages_lost: with radio conditions, the
             messages in range delivered and lost over the flight (0 without:
             nothing is counted).
+        duration: the flight's length in seconds, ``steps`` x ``dt``.
     """
 
     trial: int
@@ -558,13 +559,14 @@ class FlightResult:
     fail_step: np.ndarray | None = None
     messages_delivered: int = 0
     messages_lost: int = 0
+    duration: float = math.nan
 
     # The fields that make a flight's row in every table; their types give the
     # columns' types (per-obstacle results are added as dis_k, closest_approach_k).
     OUTCOME: ClassVar[tuple[str, ...]] = (
         "steps", "followers", "min_distance", "drone_collisions", "obstacle_collisions",
         "failed", "failed_collisions", "cohesion", "connectivity", "cohesion_mean",
-        "connectivity_min", "messages_delivered", "messages_lost",
+        "connectivity_min", "messages_delivered", "messages_lost", "duration",
     )  # fmt: skip
 
     def outcome(self) -> dict[str, Any]:
@@ -721,6 +723,7 @@ def run_flight(
         fail_step=fail_step,
         messages_delivered=0 if sent is None else int(sent.sum()),
         messages_lost=0 if lost is None else int(lost.sum()),
+        duration=int(last) * params.dt,
     )  # fmt: skip
 
 
