@@ -185,3 +185,29 @@ def test_beyond_the_paper_reports_with_one_trial(tmp_path):
     report = (tmp_path / "report.md").read_text()
     assert "# flocknav: beyond the paper" in report
     assert "no error with one trial" in report and "± n/a" in report
+
+
+def test_a_stopped_reproduce_keeps_the_finished_experiments(tmp_path):
+    """SIGTERM during an experiment: the finished ones and their report stay, and it says
+    what is left to run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "r"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flocknav", "reproduce", "fig3", "hierarchy", "--out", str(out),
+         "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not (out / "fig3.png").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)  # hierarchy is under way (it runs for minutes)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "stopped by SIGTERM during hierarchy" in err
+    assert "run flocknav reproduce hierarchy for the rest" in err
+    assert (out / "report.md").exists() and not (out / "hierarchy.json").exists()

@@ -928,20 +928,40 @@ def reproduce(
 
     matplotlib.use("Agg")
     _compile_notice("reproduce", ("align", "navigate"))
-    for name in chosen:
-        begin = time.perf_counter()
-        with _progress(0, name, quiet) as bar:
-            settings = Settings(
-                quick=quick,
-                trials=trials,
-                seed=seed,
-                workers=workers,
-                progress=bar,
+    finished: list[str] = []
+    stopped_by: list[int] = []
+    _stop_on_sigterm(stopped_by)
+    try:
+        for name in chosen:
+            begin = time.perf_counter()
+            with _progress(0, name, quiet) as bar:
+                settings = Settings(quick=quick, trials=trials, seed=seed, workers=workers,
+                                    progress=bar)  # fmt: skip
+                outcome = EXPERIMENTS[name](settings)
+            write_outcome(outcome, out)
+            finished.append(name)
+            seconds = time.perf_counter() - begin
+            typer.echo(f"{name:7s} {seconds:7.1f} s  -> {out / name}.{{parquet,json,png}}")
+    except KeyboardInterrupt:
+        import signal
+
+        signum = stopped_by[0] if stopped_by else int(signal.SIGINT)
+        if finished:
+            write_report(out, finished, quick)
+        rest = [n for n in chosen if n not in finished]
+        typer.echo(
+            f"flocknav reproduce: stopped by {signal.Signals(signum).name} during {rest[0]}; "
+            + (
+                f"the finished ({', '.join(finished)}) and their report are in {out}; "
+                if finished
+                else ""
             )
-            outcome = EXPERIMENTS[name](settings)
-        write_outcome(outcome, out)
-        seconds = time.perf_counter() - begin
-        typer.echo(f"{name:7s} {seconds:7.1f} s  -> {out / name}.{{parquet,json,png}}")
+            + f"run flocknav reproduce {' '.join(rest)} for the rest",
+            err=True,
+        )
+        raise typer.Exit(code=128 + signum) from None
+    finally:
+        _stop_on_sigterm(None)
     report = write_report(out, chosen, quick)
     typer.echo(f"report  {report}")
 
