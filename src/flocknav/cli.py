@@ -335,10 +335,12 @@ def _report(
         else f"{params.reference:.4f} rad ({params.informed} alpha drone"
         f"{'s' if params.informed > 1 else ''})"
     )
+    if params.dim == 3 and params.informed > 0:
+        reference += f", elevation {params.elevation:.4f} rad"
     lines = [
-        f"flocknav align: {params.model}  N = {params.agents}  L = {params.box:g}  "
-        f"rho = {params.density:.3f}  r = {params.radius:g}  v0 = {params.speed:g}  "
-        f"eta = {params.noise:g}",
+        f"flocknav align: {params.model}  {'3D  ' if params.dim == 3 else ''}N = {params.agents}"
+        f"  L = {params.box:g}  rho = {params.density:.3f}  r = {params.radius:g}  "
+        f"v0 = {params.speed:g}  eta = {params.noise:g}",
         f"  weights          {weights_text(params)}  ({params.update} update)",
         f"  reference        {reference}",
         f"  trials           {summary['trials']} (seed {batch['seed']}, "
@@ -390,6 +392,10 @@ def _align(options: dict[str, Any]) -> None:
     try:
         _check_files(out, record, plot)
         params, run, batch = resolve_align(options, config)
+        if params.dim == 3:
+            for name in ("record", "plot", "view"):
+                if options[name] is not None:
+                    raise ValueError(f"{name}: --{name} with --dim 3 is not supported yet")
         every = batch["record_every"]
         _check_view(page, run.max_steps // every + 1, params.agents)
         check_trials_memory(params, replace(run, record_every=every) if recording else run,

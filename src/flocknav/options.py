@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from flocknav.params import PAPER_DENSITY, AlignmentParams, RunParams
+from flocknav.params import DENSITY_3D, PAPER_DENSITY, AlignmentParams, RunParams
 
 COMMANDS = ("align", "navigate", "avoid")
 FLIGHTS = ("navigate", "avoid")
@@ -161,8 +161,9 @@ OPTIONS: tuple[Option, ...] = (
            _constant("vem")),
     Option("agents", int, "Number of drones N", _AO, "AlignmentParams.agents"),
     Option("box", float, "Box side L", _AO, "AlignmentParams.box", shown="from --density"),
-    Option("density", float, "Density N/L^2 used for L", _A, "box_for_density(density)",
-           _constant(PAPER_DENSITY)),
+    Option("density", float, "Density N/L^2 (N/L^3 with --dim 3) used for L", _A,
+           "box_for_density(density)", _constant(PAPER_DENSITY),
+           shown=f"{PAPER_DENSITY:g}; dim 3: {DENSITY_3D:g}"),
     Option("density", str, "Densities N/L^2 used for L, comma-separated", _O,
            "box_for_density(density)", _constant(f"{PAPER_DENSITY:g}")),
     Option("radius", float, "Interaction radius r", _AO, "AlignmentParams.radius"),
@@ -187,6 +188,10 @@ OPTIONS: tuple[Option, ...] = (
            "AlignmentParams.reference", shown="pi/4"),
     Option("update", str, "synchronous or sequential", _AO, "AlignmentParams.update"),
     Option("boundary", str, "periodic or open", _AO, "AlignmentParams.boundary"),
+    Option("dim", int, "2 (the plane) or 3 (the cube, or open space)", _A,
+           "AlignmentParams.dim"),
+    Option("elevation", float, "Elevation of the alpha heading above the x-y plane, radians "
+           "(dim 3)", _A, "AlignmentParams.elevation"),
     # order: the steady-state run
     Option("transient", int, "Steps discarded before sampling", _O, "run_order(transient)",
            _steady("transient")),

@@ -31,6 +31,10 @@ BOUNDARIES = ("periodic", "open")
 NOISE_MODELS = ("angular", "vectorial", "vectorial-unit")
 
 PAPER_DENSITY = 4.102
+# The 3D density with the paper's expected neighbour count (4.102 pi = 12.887
+# drones within r = 1): 12.887 / (4 pi / 3) (SPEC section 10).
+DENSITY_3D = 3.0766
+DIMS = (2, 3)
 # The update depends only on the ratios of the layer weights, and the kernels
 # get them scaled by a power of two (exact) so that the largest is in [0.5, 1):
 # any positive weights work, but ratios below this would underflow the
@@ -172,25 +176,43 @@ def check_hops(params: Any) -> tuple[float, ...]:
     return weights
 
 
-def box_for_density(agents: int, density: float = PAPER_DENSITY) -> float:
-    """Side L of the square box holding ``agents`` drones at ``density``.
+def box_for_density(agents: int, density: float | None = None, dim: int = 2) -> float:
+    """Side L of the square box (``dim = 3``: the cube) holding ``agents`` drones at ``density``.
 
+    ``density`` None: the paper's 4.102 in 2D, :data:`DENSITY_3D` in 3D.
     Rounded to three decimals, which gives the paper's sizes exactly
-    (N = 101, 201, 501 -> L = 4.962, 7, 11.051).
+    (N = 101, 201, 501 -> L = 4.962, 7, 11.051). In 3D, L = (N / rho)^(1/3).
 
     >>> [box_for_density(n) for n in (101, 201, 501)]
     [4.962, 7.0, 11.051]
+    >>> box_for_density(201, dim=3)
+    4.028
     """
+    check_dim(dim)
+    density = (PAPER_DENSITY if dim == 2 else DENSITY_3D) if density is None else density
     check_int("agents", agents, minimum=1)
     check_real("density", density, gt=0.0, limit=None)
-    side = math.sqrt(agents / density)
+    side = math.sqrt(agents / density) if dim == 2 else (agents / density) ** (1.0 / 3.0)
     box = round(side, 3)
     if not 0.0 < box <= MAX_MAGNITUDE:
+        formula = "sqrt(N / density)" if dim == 2 else "(N / density)^(1/3)"
         raise ValueError(
-            f"density: got {density!r}, which makes the box side sqrt(N / density) = {side:g}"
+            f"density: got {density!r}, which makes the box side {formula} = {side:g}"
             f" ({box:g} at 3 decimals); it must come out in (0, {MAX_MAGNITUDE:g}]"
         )
     return box
+
+
+def check_dim(dim: Any) -> None:
+    """Refuse a dimension other than 2 or 3.
+
+    >>> check_dim(4)
+    Traceback (most recent call last):
+    ...
+    ValueError: dim: got 4, must be 2 or 3
+    """
+    if isinstance(dim, bool) or not isinstance(dim, numbers.Integral) or int(dim) not in DIMS:
+        raise ValueError(f"dim: got {dim!r}, must be 2 or 3")
 
 
 # Every integer option is a signed 64-bit integer in the compiled core and in
@@ -337,6 +359,11 @@ class AlignmentParams:
         include_self: each drone counts itself among its neighbours, with its
             own layer's weight (Vicsek et al. 1995, pyvicsek); the paper
             (eq. 4) does not.
+        dim: 2 (the plane) or 3 (the periodic cube of side ``box``, or open
+            space; docs/3d.md). 3D runs are synchronous.
+        elevation: in 3D, the elevation of the alpha drones' heading above
+            the x-y plane, in [-pi/2, pi/2] (``reference`` is its azimuth);
+            it must be 0 in 2D.
     """
 
     agents: int = 201
@@ -355,6 +382,8 @@ class AlignmentParams:
     boundary: str = "periodic"
     noise_model: str = "angular"
     include_self: bool = False
+    dim: int = 2
+    elevation: float = 0.0
 
     def __post_init__(self) -> None:
         check_int("agents", self.agents, minimum=1)
@@ -373,6 +402,18 @@ class AlignmentParams:
         check_choice("noise_model", self.noise_model, NOISE_MODELS)
         if not isinstance(self.include_self, bool):
             raise ValueError(f"include_self: got {self.include_self!r}, must be true or false")
+        check_dim(self.dim)
+        check_real("elevation", self.elevation, ge=-math.pi / 2, le=math.pi / 2)
+        if self.dim == 2 and self.elevation != 0.0:
+            raise ValueError(
+                f"elevation: got {self.elevation!r}, must be 0 with dim 2 (the plane has no "
+                "elevation; use dim 3)"
+            )
+        if self.dim == 3 and self.update != "synchronous":
+            raise ValueError(
+                f"update: got {self.update!r}, must be synchronous with dim 3 (the sequential "
+                "update is 2D only)"
+            )
         # Plain Python numbers, so that equal parameters compare and hash equal.
         for f in fields(self):
             value = getattr(self, f.name)
@@ -434,9 +475,17 @@ class AlignmentParams:
 
     @property
     def density(self) -> float:
-        """rho = N / L^2 (inf when L^2 underflows to 0)."""
-        square = self.box * self.box
-        return self.agents / square if square > 0.0 else math.inf
+        """rho = N / L^2 (N / L^3 in 3D; inf when that underflows to 0)."""
+        volume = self.box**self.dim
+        return self.agents / volume if volume > 0.0 else math.inf
+
+    @property
+    def heading_vector(self) -> tuple[float, float, float]:
+        """The alpha drones' demanded heading in 3D: ``(cos el cos az, cos el sin az, sin el)``
+        with az = ``reference`` and el = ``elevation``."""
+        ce = math.cos(self.elevation)
+        return (ce * math.cos(self.reference), ce * math.sin(self.reference),
+                math.sin(self.elevation))  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -87,9 +87,8 @@ def _align(values: dict[str, Any]) -> tuple[AlignmentParams, RunParams]:
         raise ValueError("density: give either box or density, not both")
     if "box" not in values:
         agents = values.get("agents", options.default("align", "agents"))
-        if density is None:
-            density = options.default("align", "density")
-        values["box"] = box_for_density(agents, density)
+        # (None: the paper's density in 2D, DENSITY_3D in 3D)
+        values["box"] = box_for_density(agents, density, values.get("dim", 2))
     run = RunParams(**{k: values.pop(k) for k in _RUN_KEYS if k in values})
     return AlignmentParams.for_model(model, **values), run
 

@@ -28,7 +28,15 @@ import numpy as np
 from flocknav.metrics import consistency_degree, polarisation
 from flocknav.params import AlignmentParams, RunParams, check_int, columns, layer_weights
 from flocknav.resources import cap_workers
-from flocknav.state import State, check_given, paper_initial_state
+from flocknav.state import (
+    State,
+    State3,
+    check_given,
+    consistency_3d,
+    initial_state_3d,
+    paper_initial_state,
+    polarisation_3d,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -69,8 +77,8 @@ class Recording:
 
     Attributes:
         steps: int64 (S,), the step of each snapshot.
-        positions: float64 (S, N, 2).
-        headings: float64 (S, N).
+        positions: float64 (S, N, 2); (S, N, 3) in 3D.
+        headings: float64 (S, N); in 3D the unit vectors, (S, N, 3).
         layers: int8 (S, N), 1 alpha, 2 beta, 3 gamma.
         flags: int8 (S, N), scenario flags s_i = knows_path + 2 detects_obstacle
             (eq. 13), or None where there are no scenarios (alignment trials).
@@ -106,18 +114,23 @@ class Recording:
                    flag if flags else None)  # fmt: skip
 
     def to_frame(self) -> pd.DataFrame:
-        """Long form: one row per snapshot and drone (step, drone, x, y, heading, layer[, flag])."""
+        """Long form: one row per snapshot and drone (step, drone, x, y, heading, layer[, flag]);
+        in 3D (step, drone, x, y, z, ex, ey, ez, layer)."""
         import pandas as pd
 
-        s, n = self.headings.shape
+        s, n = self.headings.shape[:2]
         cols: dict[str, Any] = {
             "step": np.repeat(self.steps, n),
             "drone": np.tile(np.arange(n), s),
-            "x": self.positions[..., 0].ravel(),
-            "y": self.positions[..., 1].ravel(),
-            "heading": self.headings.ravel(),
-            "layer": self.layers.ravel(),
         }
+        for a, name in enumerate("xyz"[: self.positions.shape[-1]]):
+            cols[name] = self.positions[..., a].ravel()
+        if self.headings.ndim == 3:
+            for a, name in enumerate(("ex", "ey", "ez")):
+                cols[name] = self.headings[..., a].ravel()
+        else:
+            cols["heading"] = self.headings.ravel()
+        cols["layer"] = self.layers.ravel()
         if self.flags is not None:
             cols["flag"] = self.flags.ravel()
         return pd.DataFrame(cols)
@@ -207,7 +220,7 @@ class TrialResult:
         reference_consistency: Deg at the last step against
             ``params.reference`` (pi/4 in the paper) for every model: it tells
             whether the flock reached the reference state, which VEM cannot.
-        final: the state at the last step.
+        final: the state at the last step (a :class:`~flocknav.state.State3` in 3D).
         series, recording: present when asked for in :class:`RunParams`.
     """
 
@@ -219,7 +232,7 @@ class TrialResult:
     consistency: float
     reference_consistency: float
     polarisation: float
-    final: State
+    final: State | State3
     series: Series | None = None
     recording: Recording | None = None
 
@@ -234,9 +247,9 @@ class TrialResult:
         return {name: getattr(self, name) for name in self.OUTCOME}
 
 
-def check_state(params: AlignmentParams, state: State) -> None:
+def check_state(params: AlignmentParams, state: State | State3) -> None:
     """Refuse a given state that does not fit ``params``."""
-    check_given(State, params, state)
+    check_given(State3 if params.dim == 3 else State, params, state)
     if int(state.alpha.sum()) != params.informed:
         raise ValueError(
             f"state: has {int(state.alpha.sum())} alpha drones, params.informed is "
@@ -247,7 +260,7 @@ def check_state(params: AlignmentParams, state: State) -> None:
 def advance(
     params: AlignmentParams,
     run: RunParams,
-    state: State,
+    state: State | State3,
     rng: np.random.Generator,
     *,
     phi_only: bool = False,
@@ -258,9 +271,15 @@ def advance(
     every step and nothing else. Returns ``(final, last, k_con, deg, phi,
     counts, snapshots)``: the final :class:`State`, the last step, k_con (-1:
     censored), and the engine's series and snapshot buffers (see
-    ``kernels.engine.run``).
+    ``kernels.engine.run``). With ``params.dim == 3`` the state is a
+    :class:`State3` and the loop ``kernels.space3d.run3`` (snapshot buffers
+    ``(positions, headings, layers)``).
     """
+    if params.dim == 3:
+        return _advance3(params, run, state, rng, phi_only=phi_only)
     from flocknav.kernels import engine
+
+    assert isinstance(state, State)
 
     n = params.agents
     x = state.positions[:, 0].copy()
@@ -291,13 +310,71 @@ def advance(
     return final, int(last), int(k_con), deg, phi, counts, snaps
 
 
+def _advance3(
+    params: AlignmentParams,
+    run: RunParams,
+    state: State | State3,
+    rng: np.random.Generator,
+    *,
+    phi_only: bool = False,
+) -> tuple[Any, ...]:
+    """:func:`advance` in 3D (``kernels.space3d.run3``)."""
+    from flocknav.kernels import space3d
+
+    assert isinstance(state, State3)
+    n = params.agents
+    pos = state.positions.copy()
+    e = state.headings.copy()
+    length = run.max_steps + 1 if run.record_series else 0
+    deg = np.zeros(0 if phi_only else length)
+    phi = np.zeros(run.max_steps + 1 if phi_only else length)
+    counts = np.zeros((0 if phi_only else length, params.hops + 1), np.int64)
+    frames = run.max_steps // run.record_every + 1 if run.record_every else 0
+    snaps = (np.zeros((frames, n, 3)), np.zeros((frames, n, 3)), np.zeros((frames, n), np.int8))
+    reference = np.array(params.heading_vector if params.informed > 0 else (math.nan,) * 3)
+    weights = np.array(layer_weights(*params.weights))
+    threshold = math.nan if run.threshold is None else run.threshold
+    noise_model = ("angular", "vectorial", "vectorial-unit").index(params.noise_model)
+    last, k_con = space3d.run3(
+        (pos, e, state.alpha.copy(), state.demanded.copy()),
+        (params.space.kernel, params.radius, params.speed, params.noise, weights, noise_model,
+         params.include_self),
+        (run.max_steps, run.record_every, threshold, run.patience, reference),
+        rng,
+        (deg, phi, counts),
+        snaps,
+    )  # fmt: skip
+    final = State3(pos, e, state.alpha.copy(), state.demanded.copy())
+    return final, int(last), int(k_con), deg, phi, counts, snaps
+
+
+def _outcome(params: AlignmentParams, final: State | State3) -> tuple[float, float, float]:
+    """Deg (against the model's reference), Deg against ``params.reference``, and phi."""
+    if isinstance(final, State3):
+        reference = np.array(params.heading_vector)
+        return (
+            consistency_3d(final.headings, None if params.informed == 0 else reference,
+                           final.alpha),
+            consistency_3d(final.headings, reference, final.alpha),
+            polarisation_3d(final.headings),
+        )  # fmt: skip
+    theta = final.headings
+    return (
+        consistency_degree(
+            theta, None if params.informed == 0 else params.reference, alpha=final.alpha
+        ),
+        consistency_degree(theta, params.reference, alpha=final.alpha),
+        polarisation(theta),
+    )
+
+
 def run_trial(
     params: AlignmentParams,
     run: RunParams | None = None,
     *,
     seed: int = 0,
     trial: int = 0,
-    state: State | None = None,
+    state: State | State3 | None = None,
 ) -> TrialResult:
     """Run one trial; by default from the paper's initial condition.
 
@@ -315,27 +392,33 @@ def run_trial(
     check_trials_memory(params, run, 1, 1)
     rng = np.random.default_rng(trial_seed(seed, trial))
     if state is None:
-        state = paper_initial_state(params, rng)
+        state = (
+            initial_state_3d(params, rng) if params.dim == 3 else paper_initial_state(params, rng)
+        )
     else:
         check_state(params, state)
     final, last, k_con, deg, phi, counts, snaps = advance(params, run, state, rng)
-    theta = final.headings
     every = run.record_every
     series = None
     if run.record_series:
         series = Series(deg[: last + 1], phi[: last + 1], counts[: last + 1])
-    recording = Recording.from_buffers(snaps, every, last, flags=False)
+    if params.dim == 3:
+        taken = last // every + 1 if every else 0
+        recording = (
+            Recording(np.arange(taken) * every, *(b[:taken] for b in snaps)) if every else None
+        )
+    else:
+        recording = Recording.from_buffers(snaps, every, last, flags=False)
+    consistency, reference_consistency, phi_last = _outcome(params, final)
     return TrialResult(
         trial=trial,
         seed=seed,
         converged=k_con >= 0,
         k_con=int(k_con) if k_con >= 0 else None,
         steps=int(last),
-        consistency=consistency_degree(
-            theta, None if params.informed == 0 else params.reference, alpha=state.alpha
-        ),
-        reference_consistency=consistency_degree(theta, params.reference, alpha=state.alpha),
-        polarisation=polarisation(theta),
+        consistency=consistency,
+        reference_consistency=reference_consistency,
+        polarisation=phi_last,
         final=final,
         series=series,
         recording=recording,

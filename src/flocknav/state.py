@@ -109,3 +109,108 @@ def check_given(kind: type[Any], params: Any, state: Any) -> None:
             f"state: positions reach {big:g}, must be at most {MAX_MAGNITUDE:g} in magnitude "
             "(larger values overflow the simulation)"
         )
+
+
+@dataclass(frozen=True, eq=False)
+class State3:
+    """The swarm at one step of a 3D trial (docs/3d.md).
+
+    Attributes:
+        positions: float64 (N, 3), x_i(k).
+        headings: float64 (N, 3), the unit headings e_i(k).
+        alpha: bool (N,), the alpha flags.
+        demanded: float64 (N, 3), the unit heading each alpha drone flies
+            (ignored for the others).
+    """
+
+    positions: np.ndarray
+    headings: np.ndarray
+    alpha: np.ndarray
+    demanded: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = self.alpha.shape[0] if self.alpha.ndim == 1 else -1
+        shapes = {
+            "alpha": ((n,), self.alpha.shape),
+            "positions": ((n, 3), self.positions.shape),
+            "headings": ((n, 3), self.headings.shape),
+            "demanded": ((n, 3), self.demanded.shape),
+        }
+        for name, (want, got) in shapes.items():
+            if want != got:
+                raise ValueError(f"{name}: got shape {got}, must be {want} for {n} drones")
+        for name in ("positions", "headings", "demanded"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise ValueError(f"{name}: got a NaN or infinite value, must be finite")
+        for name in ("headings", "demanded"):
+            norms = np.linalg.norm(getattr(self, name), axis=1)
+            rows = norms if name == "headings" else norms[self.alpha]
+            if rows.size and float(np.abs(rows - 1.0).max()) > 1e-9:
+                raise ValueError(f"{name}: got vectors of length {float(rows.max()):g} or "
+                                 "other than 1, must be unit vectors")  # fmt: skip
+        for name in ("positions", "headings", "alpha", "demanded"):
+            getattr(self, name).setflags(write=False)
+
+    @property
+    def agents(self) -> int:
+        return int(self.alpha.shape[0])
+
+
+def unit_vectors(cos_polar: np.ndarray, azimuth: np.ndarray) -> np.ndarray:
+    """Unit vectors (N, 3) of the given cosines of the polar angle (from +z) and azimuths."""
+    c = np.asarray(cos_polar, dtype=float)
+    s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
+    return np.column_stack([s * np.cos(azimuth), s * np.sin(azimuth), c])
+
+
+def initial_state_3d(params: AlignmentParams, rng: np.random.Generator) -> State3:
+    """The paper's initial condition in 3D (SPEC section 10).
+
+    Draws, in this order, x, then y, then z of every drone uniform on [0, L);
+    then the cosine of every heading's polar angle uniform on [-1, 1], then
+    every azimuth uniform on [0, 2 pi) (headings uniform on the sphere). The
+    informed drones 0 .. informed-1 are then put at the origin with the
+    demanded heading :attr:`AlignmentParams.heading_vector`.
+    """
+    n = params.agents
+    pos = np.column_stack([rng.uniform(0.0, params.box, n) for _ in range(3)])
+    if params.boundary == "periodic":  # uniform() can round up to L itself
+        pos[pos >= params.box] = 0.0
+    cos_polar = rng.uniform(-1.0, 1.0, n)
+    azimuth = rng.uniform(0.0, 2 * math.pi, n)
+    e = unit_vectors(cos_polar, azimuth)
+    alpha = np.zeros(n, dtype=bool)
+    alpha[: params.informed] = True
+    pos[alpha] = 0.0
+    demanded = np.zeros((n, 3))
+    demanded[alpha] = params.heading_vector
+    e[alpha] = demanded[alpha]
+    return State3(pos, e, alpha, demanded)
+
+
+def consistency_3d(
+    headings: np.ndarray, reference: np.ndarray | None, alpha: np.ndarray | None = None
+) -> float:
+    """Deg in any dimension: 1 - mean over non-alpha drones of angle(e_i, e_d) / pi.
+
+    angle = atan2(|e_i x e_d|, e_i . e_d); ``reference`` None: VEM's
+    normalised mean heading ((1, 0, 0) if the mean is 0).
+    """
+    e = np.asarray(headings, dtype=float)
+    if reference is None:
+        total = e.sum(axis=0)
+        norm = float(np.linalg.norm(total))
+        ref = total / norm if norm > 0.0 else np.array([1.0, 0.0, 0.0])
+    else:
+        ref = np.asarray(reference, dtype=float)
+    free = np.ones(len(e), bool) if alpha is None else ~np.asarray(alpha, dtype=bool)
+    if not free.any():
+        return 1.0
+    cross = np.linalg.norm(np.cross(e[free], ref), axis=1)
+    dev = float(np.arctan2(cross, e[free] @ ref).sum())
+    return (math.pi - dev / int(free.sum())) / math.pi
+
+
+def polarisation_3d(headings: np.ndarray) -> float:
+    """phi = |mean e_i|."""
+    return float(np.linalg.norm(np.asarray(headings, dtype=float).mean(axis=0)))

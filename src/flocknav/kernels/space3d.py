@@ -1,0 +1,723 @@
+"""The compiled 3D alignment loop (SPEC section 10; docs/3d.md).
+
+An alignment trial in the periodic cube ``[0, L)^3`` (minimum image on
+each axis) or in open space, with headings as unit vectors. Every step:
+
+1. **cells**: a cell list of cubes of side ``h >= r`` (at most
+   ``max(64 N, 65536)`` cells in the cube, about ``4 N`` in open space over
+   the drones' bounding box), and the state counting-sorted by cell (stable:
+   an almost sorted state stays almost in place). A periodic cube of fewer
+   than 3 cells a side is searched by brute force (minimum image per axis);
+2. **layers**: a breadth-first search from the alpha drones over the
+   interaction graph (``0 < d <= r``), a drone's code = 1 + its hops, capped
+   at H + 1 (alpha 1, beta 2, gamma 3 for WVEM);
+3. **measurements**: Deg (1 - mean over non-alpha drones of
+   ``atan2(|e_i x e_d|, e_i . e_d) / pi``; VEM: ``e_d`` the normalised
+   mean heading), phi = ``|mean e_i|``, layer counts and snapshots;
+4. **stop**: eq. 23 with patience, or ``max_steps``;
+5. **noise**: for each drone in label order, two uniform draws from
+   ``rng``: first ``c`` (the cosine of the polar angle: on
+   ``[cos(eta/2), 1]`` for the angular noise, ``[-1, 1]`` when ``eta >= 2
+   pi`` or for the vectorial models' xi), then the azimuth ``phi`` on
+   ``[0, 2 pi)``. None when eta = 0;
+6. **velocity**: ``w_i = sum_j k_layer(j) e_j`` over the neighbours (27
+   cells around the drone's, gathered once a cell into one contiguous
+   buffer); the noise-free heading ``u = w_i / |w_i|`` (the old heading
+   when ``w_i = 0``). Angular noise: ``e = sqrt(1 - c^2) (cos(phi) t1 +
+   sin(phi) t2) + c u`` with ``(t1, t2, u)`` the orthonormal basis of
+   :func:`basis` (Duff et al. 2017). Vectorial: ``normalise(m + eta xi)``,
+   ``m = w_i / W_i`` (the own heading when nobody is seen); vectorial-unit:
+   ``normalise(u + eta xi)``; ``xi = (sqrt(1 - c^2) cos(phi), sqrt(1 - c^2)
+   sin(phi), c)``; a zero sum keeps ``u``. Alpha drones fly their demanded
+   heading with the same kind of noise;
+7. **move**: ``x += v0 e``, wrapped into the cube.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from flocknav.kernels.grid import minimum_image, wrap_coordinate
+
+ANGULAR = 0
+VECTORIAL = 1
+VECTORIAL_UNIT = 2
+
+# Rows of the sorted state: position, unit heading.
+X, Y, Z, EX, EY, EZ = 0, 1, 2, 3, 4, 5
+NROW = 6
+
+_CELL_MARGIN = 1.0 + 1e-9
+_MAX_CELLS_PER_DRONE = 4.0
+_MAX_PERIODIC_CELLS_PER_DRONE = 64
+_MIN_CELL_CAP = 1 << 16
+PAD = 8
+_TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, nogil=True)
+def grid_shape3(s, box, cell_min):
+    """The grid ``(mx, my, mz, h, x0, y0, z0)`` for the drones of state ``s``."""
+    n = s.shape[1]
+    if box > 0.0:
+        cap = max(_MAX_PERIODIC_CELLS_PER_DRONE * n, _MIN_CELL_CAP) ** (1.0 / 3.0)
+        m = max(int(min(box / (cell_min * _CELL_MARGIN), cap)), 1)
+        return m, m, m, box / m, 0.0, 0.0, 0.0
+    if n == 0:
+        return 1, 1, 1, cell_min * _CELL_MARGIN, 0.0, 0.0, 0.0
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = s[a, 0]
+        hi[a] = s[a, 0]
+    for i in range(1, n):
+        for a in range(3):
+            lo[a] = min(lo[a], s[a, i])
+            hi[a] = max(hi[a], s[a, i])
+    side = (_MAX_CELLS_PER_DRONE * n) ** (1.0 / 3.0) + 1.0
+    h = cell_min * _CELL_MARGIN
+    for a in range(3):
+        h = max(h, 2.0 * ((0.5 * hi[a] - 0.5 * lo[a]) / side))
+    ms = np.empty(3, np.int64)
+    for a in range(3):
+        ms[a] = int(min((0.5 * hi[a] - 0.5 * lo[a]) / (0.5 * h), side)) + 1
+    return ms[0], ms[1], ms[2], h, lo[0], lo[1], lo[2]
+
+
+@njit(cache=True, nogil=True)
+def _cell_of(x, lo, inv_h, m):
+    return min(max(int((x - lo) * inv_h), 0), m - 1)
+
+
+@njit(cache=True, nogil=True)
+def resort3(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
+    """Stable counting sort of the state by cell into ``*_to``; ``start`` indexes cells."""
+    mx, my, mz, h, x0, y0, z0 = grid
+    n = s.shape[1]
+    inv_h = 1.0 / h
+    ncell = mx * my * mz
+    start[: ncell + 1] = 0
+    for i in range(n):
+        cx = _cell_of(s[X, i], x0, inv_h, mx)
+        cy = _cell_of(s[Y, i], y0, inv_h, my)
+        cz = _cell_of(s[Z, i], z0, inv_h, mz)
+        c = (cz * my + cy) * mx + cx
+        cell[i] = c
+        start[c + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:ncell].copy()
+    for i in range(n):
+        c = cell[i]
+        q = fill[c]
+        fill[c] = q + 1
+        for row in range(NROW):
+            s_to[row, q] = s[row, i]
+        alpha_to[q] = alpha[i]
+        ids_to[q] = ids[i]
+
+
+@njit(cache=True, nogil=True)
+def _wrap(c, m, box):
+    """Cell row ``c`` of ``m`` as ``(index, shift)``; index -1 off an open edge."""
+    if box > 0.0:
+        if c < 0:
+            return c + m, -box
+        if c >= m:
+            return c - m, box
+    elif c < 0 or c >= m:
+        return -1, 0.0
+    return c, 0.0
+
+
+@njit(cache=True, nogil=True)
+def block_runs3(c, grid, box, start, lo, hi, sh):
+    """The runs of sorted drones in the 3 x 3 x 3 block of cells around cell ``c``.
+
+    Run r is drones ``lo[r]:hi[r]``, whose images next to cell ``c`` are
+    shifted by ``sh[r, :]``; returns the number of runs (9 to 27; fewer at
+    open edges). The three cells of a block row along x are one run except
+    at the periodic x edges.
+    """
+    mx, my, mz = grid[0], grid[1], grid[2]
+    periodic = box > 0.0
+    cx = c % mx
+    cy = (c // mx) % my
+    cz = c // (mx * my)
+    nr = 0
+    for dz in range(-1, 2):
+        rz, shz = _wrap(cz + dz, mz, box)
+        if rz < 0:
+            continue
+        for dy in range(-1, 2):
+            ry, shy = _wrap(cy + dy, my, box)
+            if ry < 0:
+                continue
+            row = (rz * my + ry) * mx
+            if not periodic or 1 <= cx <= mx - 2:
+                a = max(cx - 1, 0)
+                b = min(cx + 1, mx - 1)
+                lo[nr] = start[row + a]
+                hi[nr] = start[row + b + 1]
+                sh[nr, 0] = 0.0
+                sh[nr, 1] = shy
+                sh[nr, 2] = shz
+                nr += 1
+                continue
+            for dx in range(-1, 2):
+                rx, shx = _wrap(cx + dx, mx, box)
+                lo[nr] = start[row + rx]
+                hi[nr] = start[row + rx + 1]
+                sh[nr, 0] = shx
+                sh[nr, 1] = shy
+                sh[nr, 2] = shz
+                nr += 1
+    return nr
+
+
+@njit(cache=True, nogil=True)
+def layers3(s, alpha, layer, box, radius, hops, grid, start, brute, runs, queue):
+    """Layer codes (1 + hops to the nearest alpha drone, capped at H + 1); returns N_alpha."""
+    lo, hi, sh = runs
+    n = s.shape[1]
+    x = s[X]
+    y = s[Y]
+    z = s[Z]
+    r2 = radius * radius
+    far = hops + 1
+    n_alpha = 0
+    for q in range(n):
+        if alpha[q]:
+            layer[q] = 1
+            queue[n_alpha] = q
+            n_alpha += 1
+        else:
+            layer[q] = far
+    head = 0
+    tail = n_alpha
+    code = 2
+    mx, my = grid[0], grid[1]
+    h, x0, y0, z0 = grid[3], grid[4], grid[5], grid[6]
+    inv_h = 1.0 / h
+    while head < tail and code < far:
+        end = tail
+        for t in range(head, end):
+            a = queue[t]
+            if brute:
+                for q in range(n):
+                    if layer[q] == far:
+                        dx = minimum_image(x[q] - x[a], box)
+                        dy = minimum_image(y[q] - y[a], box)
+                        dz = minimum_image(z[q] - z[a], box)
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if 0.0 < d2 <= r2:
+                            layer[q] = code
+                            queue[tail] = q
+                            tail += 1
+                continue
+            c = (
+                _cell_of(z[a], z0, inv_h, grid[2]) * my + _cell_of(y[a], y0, inv_h, my)
+            ) * mx + _cell_of(x[a], x0, inv_h, mx)
+            nr = block_runs3(c, grid, box, start, lo, hi, sh)
+            for r in range(nr):
+                for q in range(lo[r], hi[r]):
+                    if layer[q] == far:
+                        dx = x[q] + sh[r, 0] - x[a]
+                        dy = y[q] + sh[r, 1] - y[a]
+                        dz = z[q] + sh[r, 2] - z[a]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if 0.0 < d2 <= r2:
+                            layer[q] = code
+                            queue[tail] = q
+                            tail += 1
+        head = end
+        code += 1
+    return n_alpha
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _sums1(bx, by, bz, bu, bv, bw, xi, yi, zi, r2):
+    """Weighted heading sums over candidates ``b*`` (only the summation order relaxed)."""
+    a = 0.0
+    b = 0.0
+    c = 0.0
+    for t in range(bx.shape[0]):
+        dx = bx[t] - xi
+        dy = by[t] - yi
+        dz = bz[t] - zi
+        u = bu[t]
+        v = bv[t]
+        w = bw[t]
+        d2 = dx * dx + dy * dy + dz * dz
+        seen = (d2 <= r2) & (d2 > 0.0)
+        a += u if seen else 0.0
+        b += v if seen else 0.0
+        c += w if seen else 0.0
+    return a, b, c
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _sums2(bx, by, bz, bu, bv, bw, xi, yi, zi, xj, yj, zj, r2):
+    """:func:`_sums1` for two drones at once: every candidate is loaded once."""
+    ai = 0.0
+    bi = 0.0
+    ci = 0.0
+    aj = 0.0
+    bj = 0.0
+    cj = 0.0
+    for t in range(bx.shape[0]):
+        ex = bx[t]
+        ey = by[t]
+        ez = bz[t]
+        u = bu[t]
+        v = bv[t]
+        w = bw[t]
+        dx = ex - xi
+        dy = ey - yi
+        dz = ez - zi
+        d2 = dx * dx + dy * dy + dz * dz
+        seen = (d2 <= r2) & (d2 > 0.0)
+        ai += u if seen else 0.0
+        bi += v if seen else 0.0
+        ci += w if seen else 0.0
+        dx = ex - xj
+        dy = ey - yj
+        dz = ez - zj
+        d2 = dx * dx + dy * dy + dz * dz
+        seen = (d2 <= r2) & (d2 > 0.0)
+        aj += u if seen else 0.0
+        bj += v if seen else 0.0
+        cj += w if seen else 0.0
+    return ai, bi, ci, aj, bj, cj
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _weight_sum(bx, by, bz, bk, xi, yi, zi, r2):
+    total = 0.0
+    for t in range(bx.shape[0]):
+        dx = bx[t] - xi
+        dy = by[t] - yi
+        dz = bz[t] - zi
+        d2 = dx * dx + dy * dy + dz * dz
+        total += bk[t] if (d2 <= r2) & (d2 > 0.0) else 0.0
+    return total
+
+
+@njit(cache=True, nogil=True)
+def heading_sums3(s, wv, wk, box, radius, grid, start, brute, runs, out, out_w):
+    """``w_i`` (into ``out``, (3, N)) and, when ``wk`` is not empty, ``W_i`` (``out_w``).
+
+    ``wv`` (3, N): the weighted unit headings by sorted position; ``wk``: the
+    weights. The candidates of a cell's 27-cell block are gathered once into
+    contiguous buffers (padded with far-away weightless entries up to a
+    multiple of 8), and every drone of the cell is summed over them.
+    """
+    n = s.shape[1]
+    x = s[X]
+    y = s[Y]
+    z = s[Z]
+    r2 = radius * radius
+    weighted = wk.shape[0] > 0
+    if brute:
+        for p in range(n):
+            a = 0.0
+            b = 0.0
+            c = 0.0
+            ws = 0.0
+            for q in range(n):
+                dx = minimum_image(x[q] - x[p], box)
+                dy = minimum_image(y[q] - y[p], box)
+                dz = minimum_image(z[q] - z[p], box)
+                d2 = dx * dx + dy * dy + dz * dz
+                if 0.0 < d2 <= r2:
+                    a += wv[0, q]
+                    b += wv[1, q]
+                    c += wv[2, q]
+                    if weighted:
+                        ws += wk[q]
+            out[0, p] = a
+            out[1, p] = b
+            out[2, p] = c
+            if weighted:
+                out_w[p] = ws
+        return
+    mx, my, mz = grid[0], grid[1], grid[2]
+    # A band: the drones of the 3 x 3 rows of cells (along x) around row (cy, cz),
+    # ordered by column, with the periodic images of the last and first columns
+    # before and after; the 27-cell block of cell cx is then the one contiguous
+    # range col[cx]:col[cx + 3]. Each drone is copied into 9 bands (not 27 blocks).
+    size = 2 * n + 2 * PAD
+    bx = np.empty(size)
+    by = np.empty(size)
+    bz = np.empty(size)
+    bu = np.empty(size)
+    bv = np.empty(size)
+    bw = np.empty(size)
+    bk = np.empty(size if weighted else 0)
+    col = np.empty(mx + 3, np.int64)
+    rows = np.empty(9, np.int64)
+    shy = np.empty(9)
+    shz = np.empty(9)
+    for cz in range(mz):
+        for cy in range(my):
+            base = (cz * my + cy) * mx
+            if start[base] == start[base + mx]:
+                continue
+            nrow = 0
+            for dz in range(-1, 2):
+                rz, oz = _wrap(cz + dz, mz, box)
+                if rz < 0:
+                    continue
+                for dy in range(-1, 2):
+                    ry, oy = _wrap(cy + dy, my, box)
+                    if ry < 0:
+                        continue
+                    rows[nrow] = (rz * my + ry) * mx
+                    shy[nrow] = oy
+                    shz[nrow] = oz
+                    nrow += 1
+            nb = 0
+            for e in range(mx + 2):
+                col[e] = nb
+                cx, ox = _wrap(e - 1, mx, box)
+                if cx < 0:
+                    continue
+                for k in range(nrow):
+                    c = rows[k] + cx
+                    oy = shy[k]
+                    oz = shz[k]
+                    for q in range(start[c], start[c + 1]):
+                        bx[nb] = x[q] + ox
+                        by[nb] = y[q] + oy
+                        bz[nb] = z[q] + oz
+                        bu[nb] = wv[0, q]
+                        bv[nb] = wv[1, q]
+                        bw[nb] = wv[2, q]
+                        if weighted:
+                            bk[nb] = wk[q]
+                        nb += 1
+            col[mx + 2] = nb
+            for t in range(nb, nb + PAD):
+                bx[t] = np.inf
+                by[t] = np.inf
+                bz[t] = np.inf
+                bu[t] = 0.0
+                bv[t] = 0.0
+                bw[t] = 0.0
+                if weighted:
+                    bk[t] = 0.0
+            for cx in range(mx):
+                p0 = start[base + cx]
+                p1 = start[base + cx + 1]
+                if p0 == p1:
+                    continue
+                # Rounded up to a multiple of 8: the extra entries are two columns away
+                # (never neighbours) or the far-away padding.
+                t0 = col[cx]
+                t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8
+                kk = bk[t0:t8] if weighted else bk
+                _cell_sums(bx[t0:t8], by[t0:t8], bz[t0:t8], bu[t0:t8], bv[t0:t8], bw[t0:t8], kk,
+                           x, y, z, p0, p1, r2, out, out_w)  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _cell_sums(bx, by, bz, bu, bv, bw, bk, x, y, z, p0, p1, r2, out, out_w):
+    """The sums of drones ``p0:p1`` (one cell) over their block's candidates ``b*``."""
+    weighted = bk.shape[0] > 0
+    p = p0
+    while p + 1 < p1:
+        out[0, p], out[1, p], out[2, p], out[0, p + 1], out[1, p + 1], out[2, p + 1] = _sums2(
+            bx, by, bz, bu, bv, bw, x[p], y[p], z[p], x[p + 1], y[p + 1], z[p + 1], r2
+        )
+        p += 2
+    if p < p1:
+        out[0, p], out[1, p], out[2, p] = _sums1(bx, by, bz, bu, bv, bw, x[p], y[p], z[p], r2)
+    if weighted:
+        for p in range(p0, p1):
+            out_w[p] = _weight_sum(bx, by, bz, bk, x[p], y[p], z[p], r2)
+
+
+@njit(cache=True, nogil=True)
+def basis(ux, uy, uz):
+    """An orthonormal basis ``(t1, t2)`` of the plane normal to the unit vector u.
+
+    Duff et al. 2017 ("Building an orthonormal basis, revisited"):
+    ``sign = copysign(1, uz)``, ``a = -1 / (sign + uz)``, ``b = ux uy a``,
+    ``t1 = (1 + sign ux^2 a, sign b, -sign ux)``, ``t2 = (b, sign + uy^2 a, -uy)``.
+    """
+    sign = math.copysign(1.0, uz)
+    a = -1.0 / (sign + uz)
+    b = ux * uy * a
+    return (1.0 + sign * ux * ux * a, sign * b, -sign * ux), (b, sign + uy * uy * a, -uy)
+
+
+@njit(cache=True, nogil=True)
+def cap_turn(ux, uy, uz, c, phi):
+    """The unit vector at polar angle arccos(c) and azimuth phi around u (:func:`basis`)."""
+    t1, t2 = basis(ux, uy, uz)
+    st = math.sqrt(max(0.0, 1.0 - c * c))
+    a = st * math.cos(phi)
+    b = st * math.sin(phi)
+    return (a * t1[0] + b * t2[0] + c * ux, a * t1[1] + b * t2[1] + c * uy,
+            a * t1[2] + b * t2[2] + c * uz)  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _unit(a, b, c, ka, kb, kc):
+    """``(a, b, c)`` normalised; ``(ka, kb, kc)`` when it is the zero vector."""
+    if a == 0.0 and b == 0.0 and c == 0.0:
+        return ka, kb, kc
+    m = max(abs(a), abs(b), abs(c))  # (scaled: no underflow of tiny sums)
+    a /= m
+    b /= m
+    c /= m
+    h = math.sqrt(a * a + b * b + c * c)
+    return a / h, b / h, c / h
+
+
+@njit(cache=True, nogil=True)
+def new_heading(w, wsum, e, noise_model, eta, c, phi, noisy):
+    """A drone's new unit heading from ``w`` (3 sums), ``wsum`` (W_i) and its heading ``e``."""
+    ux, uy, uz = _unit(w[0], w[1], w[2], e[0], e[1], e[2])
+    if not noisy:
+        return ux, uy, uz
+    if noise_model == ANGULAR:
+        return cap_turn(ux, uy, uz, c, phi)
+    st = math.sqrt(max(0.0, 1.0 - c * c))
+    xx = eta * st * math.cos(phi)
+    xy = eta * st * math.sin(phi)
+    xz = eta * c
+    if noise_model == VECTORIAL:
+        if wsum > 0.0:
+            mx = w[0] / wsum
+            my = w[1] / wsum
+            mz = w[2] / wsum
+        else:
+            mx, my, mz = e[0], e[1], e[2]
+    else:
+        mx, my, mz = ux, uy, uz
+    return _unit(mx + xx, my + xy, mz + xz, ux, uy, uz)
+
+
+@njit(cache=True, nogil=True)
+def deg_phi3(s, alpha, n_alpha, ref, threshold, exact):
+    """Deg and phi of the sorted state; ``ref[0]`` NaN: VEM's normalised mean heading.
+
+    Unless ``exact``, a returned ``deg < threshold`` may be an upper bound
+    (angle >= |sin angle| = |e x e_d|).
+    """
+    n = s.shape[1]
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    for q in range(n):
+        sx += s[EX, q]
+        sy += s[EY, q]
+        sz += s[EZ, q]
+    norm = math.sqrt(sx * sx + sy * sy + sz * sz)
+    phi = norm / n
+    if math.isnan(ref[0]):
+        if norm > 0.0:
+            rx, ry, rz = sx / norm, sy / norm, sz / norm
+        else:
+            rx, ry, rz = 1.0, 0.0, 0.0
+    else:
+        rx, ry, rz = ref[0], ref[1], ref[2]
+    n_free = n - n_alpha
+    if n_free == 0:
+        return 1.0, phi
+    if not exact:
+        bound = 0.0
+        for q in range(n):
+            if not alpha[q]:
+                cx = s[EY, q] * rz - s[EZ, q] * ry
+                cy = s[EZ, q] * rx - s[EX, q] * rz
+                cz = s[EX, q] * ry - s[EY, q] * rx
+                bound += math.sqrt(cx * cx + cy * cy + cz * cz)
+        deg = (math.pi - bound / n_free) / math.pi
+        if deg < threshold:
+            return deg, phi
+    dev = 0.0
+    for q in range(n):
+        if not alpha[q]:
+            cx = s[EY, q] * rz - s[EZ, q] * ry
+            cy = s[EZ, q] * rx - s[EX, q] * rz
+            cz = s[EX, q] * ry - s[EY, q] * rx
+            dot = s[EX, q] * rx + s[EY, q] * ry + s[EZ, q] * rz
+            dev += math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot)
+    return (math.pi - dev / n_free) / math.pi, phi
+
+
+@njit(cache=True, nogil=True)
+def run3(drones, model, control, rng, measures, snapshots):
+    """Run one 3D alignment trial in place; returns ``(last_step, k_con)``.
+
+    drones: ``(pos, e, alpha, demanded)`` by label: float64 (N, 3) positions
+        and unit headings (overwritten with the last step's), bool (N,) the
+        alpha drones, float64 (N, 3) each alpha drone's demanded heading.
+    model: ``(box, radius, speed, noise, weights, noise_model,
+        include_self)``: box 0.0 for open space; weights ``[unused, k_0,
+        ..., k_H]`` by layer code.
+    control: ``(max_steps, every, threshold, patience, reference)``:
+        threshold NaN never stops on it; reference float64 (3,), NaN for
+        VEM's mean heading.
+    measures: ``(deg, phi, counts)``, float64 (K,), (K,), int64 (K, H + 1),
+        each off when of length 0.
+    snapshots every ``every`` steps: ``(pos, e, layer)``, float64 (S, N, 3)
+        twice and int8 (S, N).
+    """
+    pos, e_in, alpha_in, demanded = drones
+    box, radius, speed, noise, weights, noise_model, include_self = model
+    max_steps, every, threshold, patience, reference = control
+    deg_out, phi_out, counts = measures
+    snap_pos, snap_e, snap_layer = snapshots
+    n = pos.shape[0]
+    hops = weights.shape[0] - 2
+    st = np.empty((NROW, n))
+    for i in range(n):
+        for a in range(3):
+            st[a, i] = pos[i, a]
+            st[3 + a, i] = e_in[i, a]
+    kn = alpha_in.copy()
+    ids = np.arange(n)
+    st_to = np.empty_like(st)
+    kn_to = np.empty_like(kn)
+    ids_to = np.empty_like(ids)
+    cell = np.empty(n, np.int64)
+    start = np.empty(2, np.int64)
+    runs = (np.empty(27, np.int64), np.empty(27, np.int64), np.empty((27, 3)))
+    layer = np.empty(n, np.int64)
+    queue = np.empty(n, np.int64)
+    vectorial = noise_model != ANGULAR
+    wv = np.empty((3, n))
+    wk = np.empty(n if vectorial else 0)
+    out = np.empty((3, n))
+    out_w = np.empty(n if vectorial else 0)
+    noisy = noise > 0.0
+    draws = np.zeros((n, 2))
+    c_lo = -1.0 if vectorial or noise >= _TWO_PI else math.cos(0.5 * noise)
+    stop_on_deg = not math.isnan(threshold)
+    record_deg = deg_out.shape[0] > 0
+    record_phi = phi_out.shape[0] > 0
+    w3 = np.empty(3)
+    e3 = np.empty(3)
+    streak = 0
+    k_first = 0
+    k_con = -1
+    k = 0
+    while True:
+        # 1. Cells.
+        grid = grid_shape3(st, box, radius)
+        brute = box > 0.0 and grid[0] < 3
+        if not brute:
+            ncell = grid[0] * grid[1] * grid[2]
+            if start.shape[0] < ncell + 1:
+                start = np.empty(ncell + 1, np.int64)
+            resort3(st, kn, ids, grid, cell, start, st_to, kn_to, ids_to)
+            st, st_to = st_to, st
+            kn, kn_to = kn_to, kn
+            ids, ids_to = ids_to, ids
+        # 2. Layers.
+        n_alpha = layers3(st, kn, layer, box, radius, hops, grid, start, brute, runs, queue)
+        # 3. Measurements.
+        deg = 0.0
+        if stop_on_deg or record_deg or record_phi:
+            exact = record_deg or k >= max_steps
+            deg, phi = deg_phi3(st, kn, n_alpha, reference, threshold if stop_on_deg else 2.0,
+                                exact)  # fmt: skip
+            if record_deg:
+                deg_out[k] = deg
+            if record_phi:
+                phi_out[k] = phi
+        if counts.shape[0] > 0:
+            for p in range(n):
+                counts[k, layer[p] - 1] += 1
+        if every > 0 and k % every == 0:
+            row = k // every
+            for p in range(n):
+                i = ids[p]
+                for a in range(3):
+                    snap_pos[row, i, a] = st[a, p]
+                    snap_e[row, i, a] = st[3 + a, p]
+                snap_layer[row, i] = layer[p]
+        # 4. Stop.
+        if stop_on_deg:
+            if deg >= threshold:
+                if streak == 0:
+                    k_first = k
+                streak += 1
+                if streak >= patience:
+                    k_con = k_first
+                    break
+            else:
+                streak = 0
+        if k >= max_steps:
+            break
+        # 5. Noise: (c, phi) a drone, in label order.
+        if noisy:
+            for i in range(n):
+                draws[i, 0] = rng.uniform(c_lo, 1.0)
+                draws[i, 1] = rng.uniform(0.0, _TWO_PI)
+        # 6. Velocity.
+        for p in range(n):
+            w = weights[layer[p]]
+            wv[0, p] = w * st[EX, p]
+            wv[1, p] = w * st[EY, p]
+            wv[2, p] = w * st[EZ, p]
+            if vectorial:
+                wk[p] = w
+        heading_sums3(st, wv, wk, box, radius, grid, start, brute, runs, out, out_w)
+        # 7. Move.
+        for p in range(n):
+            i = ids[p]
+            c = draws[i, 0]
+            ph = draws[i, 1]
+            if kn[p]:
+                a, b, cz = demanded[i, 0], demanded[i, 1], demanded[i, 2]
+                if noisy:
+                    if vectorial:
+                        a, b, cz = _unit(
+                            a + noise * math.sqrt(max(0.0, 1.0 - c * c)) * math.cos(ph),
+                            b + noise * math.sqrt(max(0.0, 1.0 - c * c)) * math.sin(ph),
+                            cz + noise * c, a, b, cz,
+                        )  # fmt: skip
+                    else:
+                        a, b, cz = cap_turn(a, b, cz, c, ph)
+            else:
+                w3[0] = out[0, p]
+                w3[1] = out[1, p]
+                w3[2] = out[2, p]
+                wsum = out_w[p] if vectorial else 0.0
+                if include_self:
+                    w3[0] += wv[0, p]
+                    w3[1] += wv[1, p]
+                    w3[2] += wv[2, p]
+                    if vectorial:
+                        wsum += wk[p]
+                e3[0] = st[EX, p]
+                e3[1] = st[EY, p]
+                e3[2] = st[EZ, p]
+                a, b, cz = new_heading(w3, wsum, e3, noise_model, noise, c, ph, noisy)
+            xn = st[X, p] + speed * a
+            yn = st[Y, p] + speed * b
+            zn = st[Z, p] + speed * cz
+            if box > 0.0:
+                xn = wrap_coordinate(xn, box)
+                yn = wrap_coordinate(yn, box)
+                zn = wrap_coordinate(zn, box)
+            st[X, p] = xn
+            st[Y, p] = yn
+            st[Z, p] = zn
+            st[EX, p] = a
+            st[EY, p] = b
+            st[EZ, p] = cz
+        k += 1
+    for p in range(n):
+        i = ids[p]
+        for a in range(3):
+            pos[i, a] = st[a, p]
+            e_in[i, a] = st[3 + a, p]
+    return k, k_con
