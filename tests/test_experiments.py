@@ -45,6 +45,8 @@ def test_every_module_registers_its_experiments():
         "chate2004",
         "hierarchy",
         "robustness",
+        "3d-table1",
+        "3d-radius",
     ]
 
 

@@ -18,6 +18,7 @@ from flocknav.experiments import (
     radius,
     robustness,
     table1,
+    three_d,
     weights,
 )
 from flocknav.experiments.common import Outcome, Settings, write_outcome
@@ -39,6 +40,9 @@ EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
     "hierarchy": hierarchy.run_hierarchy,
     # Beyond the paper: real-world conditions (docs/realworld.md).
     "robustness": robustness.run_robustness,
+    # Beyond the paper: three dimensions (docs/3d.md).
+    "3d-table1": three_d.run_3d_table1,
+    "3d-radius": three_d.run_3d_radius,
 }
 
 

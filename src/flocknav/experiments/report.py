@@ -13,7 +13,7 @@ from flocknav.files import atomic
 
 # The experiments beyond the paper (flocknav.experiments.classic and .hierarchy).
 CLASSIC = ("vicsek1995", "chate2004")
-BEYOND = (*CLASSIC, "hierarchy", "robustness")
+BEYOND = (*CLASSIC, "hierarchy", "robustness", "3d-table1", "3d-radius")
 
 TITLES = {
     "table1": "Table 1 - model comparison (section 4.1)",
@@ -29,6 +29,8 @@ TITLES = {
     "chate2004": "Beyond the paper: Gregoire & Chate 2004, vectorial noise (docs/physics.md)",
     "hierarchy": "Beyond the paper: does a deeper hierarchy help? (docs/model.md section 3.1)",
     "robustness": "Beyond the paper: does WVEM survive the real world? (docs/realworld.md)",
+    "3d-table1": "Beyond the paper: Table 1 in three dimensions (docs/3d.md)",
+    "3d-radius": "Beyond the paper: Figure 8 in three dimensions (docs/3d.md)",
 }
 
 
@@ -133,6 +135,18 @@ def _highlights(name: str, s: Any) -> list[str]:
         return _hierarchy(s)
     if name == "robustness":
         return _robustness(s)
+    if name == "3d-table1":
+        return _table1_3d(s)
+    if name == "3d-radius":
+        return [
+            f"In the cube (N = 201, L = {s['box']:g}, rho3 = 3.0766), the optimal radius is "
+            f"r = {s['optimal_radius']:g}, where a drone expects "
+            f"{s['optimal_neighbours']:.1f} neighbours. In 2D the optimum is r = "
+            f"{s['optimal_radius_2d']:g}, about {s['optimal_neighbours_2d']:.1f} neighbours; the "
+            f"same count in 3D is at r = {s['equal_count_radius']:.2f}.",
+            f"Runs are capped at {s['k_max']} steps and a censored run counts as {s['k_max']} "
+            "for the choice of the optimum, as in Figure 8.",
+        ]
     if name == "fig7":
         return [
             f"{k}: {v['clusters']} clusters; {v['aligned_with_alpha']} drones within 0.05 rad "
@@ -257,6 +271,42 @@ def _holds(rows: list[dict[str, Any]], column: str, share: float = 0.9) -> str:
     return f"over the whole range (to {last:g}: {rows[-1][column]:.1f})"
 
 
+def _table1_3d(rows: list[dict[str, Any]]) -> list[str]:
+    lines = [
+        "| N | L | model | converged | mean (3D) | p25/p50/p75 | paper 2D mean | 3D / 2D |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['agents']} | {r['box']:g} | {r['model']} | "
+            f"{100 * r['converged_fraction']:.0f} % | {_fmt(r['mean'])} | {_fmt(r['p25'], 1)} / "
+            f"{_fmt(r['p50'], 1)} / {_fmt(r['p75'], 1)} | {r['paper_2d_mean']:.2f} | "
+            f"{_fmt(r['ratio_to_2d'])} |"
+        )
+    by = {(r["agents"], r["model"]): r for r in rows}
+    sizes = sorted({r["agents"] for r in rows})
+    slow = [
+        f"N = {n}: {by[(n, 'vem-alpha')]['mean'] / by[(n, 'wvem')]['mean']:.1f}x"
+        for n in sizes
+        if by[(n, "vem-alpha")]["mean"] and by[(n, "wvem")]["mean"]
+    ]
+    paper = [f"{table1.PAPER[(n, 'vem-alpha')][0] / table1.PAPER[(n, 'wvem')][0]:.1f}x"
+             for n in sizes]  # fmt: skip
+    lines += [
+        "",
+        "What changes from 2D, at the same expected neighbour count (12.9 at r = 1): VEM-alpha "
+        "takes "
+        + ", ".join(slow)
+        + " as long as WVEM (the paper's 2D table: "
+        + ", ".join(paper)
+        + "). "
+        "The ratio column compares each 3D mean with the paper's 2D mean for the same N and "
+        "model; the 3D cube is smaller in side (L = (N / rho3)^(1/3)), so information has "
+        "fewer hops to cross.",
+    ]
+    return lines
+
+
 def _percent(v: float | None) -> str:
     return "n/a" if v is None else f"{100 * v:.0f} %"
 
@@ -327,6 +377,8 @@ def write_report(out: Path, names: list[str], quick: bool) -> Path:
         lines += [f"## {TITLES[name]}", "", f"![{name}]({name}.png)", ""]
         if name == "table1":
             lines += _table1(summary)
+        elif name == "3d-table1":
+            lines += _table1_3d(summary)
         else:
             lines += [f"* {h}" for h in _highlights(name, summary)]
         lines.append("")

@@ -1,0 +1,124 @@
+"""Beyond the paper: Table 1 and Figure 8 in three dimensions (docs/3d.md).
+
+* ``3d-table1``: VEM, VEM-alpha and WVEM at N = 101, 201 and 501 in the
+  periodic cube at the 3D density rho3 = 3.0766, which gives each drone the
+  expected neighbour count of the paper's 2D density 4.102 at r = 1
+  (12.887). Beside each row, the paper's 2D value and the ratio.
+* ``3d-radius``: Figure 8's sweep of the interaction radius (runs capped at
+  1,000 steps, a censored run counted as 1,000 for the choice of the
+  optimum) for WVEM at N = 201 in the cube at rho3; the optimum is compared
+  with the 2D one at equal expected neighbour count.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from flocknav.experiments.common import (
+    Outcome,
+    Settings,
+    k_con_arrays,
+    paper_params,
+    point_summaries,
+    run_points,
+)
+from flocknav.experiments.radius import K_MAX
+from flocknav.experiments.table1 import PAPER
+from flocknav.params import DENSITY_3D, MODELS, PAPER_DENSITY, AlignmentParams, RunParams
+from flocknav.params import box_for_density as side
+
+SIZES = (101, 201, 501)
+# Figure 8's optimum in 2D (README, seed 0, 100 trials a radius), and its neighbour count.
+OPTIMAL_RADIUS_2D = 1.6
+
+
+def neighbours_expected(radius: float, dim: int) -> float:
+    """The expected neighbour count rho V(r) at the paper's density (2D) or rho3 (3D)."""
+    if dim == 2:
+        return PAPER_DENSITY * math.pi * radius**2
+    return DENSITY_3D * 4.0 / 3.0 * math.pi * radius**3
+
+
+def run_3d_table1(settings: Settings) -> Outcome:
+    """Every model at every size in the cube at rho3; 100 trials a cell (quick: 10)."""
+    trials = settings.count(100, 10)
+    points: list[AlignmentParams] = []
+    for n in SIZES:
+        box = side(n, dim=3)
+        for model in MODELS:
+            points.append(AlignmentParams.for_model(model, agents=n, box=box, dim=3))
+    frame = run_points(points, RunParams(), trials, settings)
+    rows = point_summaries(frame, ["agents", "box", "model"])
+    summary = []
+    for r in rows:
+        paper = PAPER[(r["agents"], r["model"])]
+        keys = ("agents", "box", "model", "trials", "converged_fraction", "mean", "p25", "p50",
+                "p75", "mean_capped")  # fmt: skip
+        summary.append({k: r[k] for k in keys} | {
+            "paper_2d_mean": paper[0],
+            "ratio_to_2d": r["mean"] / paper[0] if r["mean"] is not None else None,
+        })  # fmt: skip
+    return Outcome("3d-table1", frame, summary, _table_figure(summary))
+
+
+def _table_figure(summary: list[dict[str, Any]]) -> Any:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    width = 0.13
+    for m, model in enumerate(MODELS):
+        rows = [r for r in summary if r["model"] == model]
+        x = np.arange(len(rows)) + (m - 1) * 2.2 * width
+        ax.bar(x - width / 2, [r["mean"] or np.nan for r in rows], width, label=f"{model} (3D)")
+        ax.bar(x + width / 2, [r["paper_2d_mean"] for r in rows], width, alpha=0.5, hatch="//",
+               label=f"{model} (paper, 2D)")  # fmt: skip
+    ax.set_xticks(np.arange(len(SIZES)), [f"N = {n}, L = {side(n, dim=3):g}" for n in SIZES])
+    ax.set_yscale("log")
+    ax.set_ylabel("mean convergence time k_con")
+    ax.set_title(f"Table 1 in 3D (rho3 = {DENSITY_3D:g}) against the paper's 2D values")
+    ax.legend(fontsize="x-small", ncol=3)
+    return fig
+
+
+def run_3d_radius(settings: Settings) -> Outcome:
+    """WVEM's mean k_con against r from 0.1 to 3.5 in the cube, runs capped at 1,000 steps."""
+    import matplotlib.pyplot as plt
+
+    from flocknav.plots import sweep
+
+    step = 0.4 if settings.quick else 0.1
+    start = 0.2 if settings.quick else 0.1
+    radii = [round(float(r), 2) for r in np.arange(start, 3.5 + 1e-9, step)]
+    trials = settings.count(100, 8)
+    box = side(201, dim=3)
+    points = [paper_params(radius=r, box=box, dim=3) for r in radii]
+    frame = run_points(points, RunParams(max_steps=K_MAX), trials, settings,
+                       [{"radius_value": r} for r in radii])  # fmt: skip
+    rows = point_summaries(frame, ["radius"])
+    best = min(rows, key=lambda r: r["mean_capped"])
+    count_2d = neighbours_expected(OPTIMAL_RADIUS_2D, 2)
+    equal_count = (count_2d / (DENSITY_3D * 4.0 / 3.0 * math.pi)) ** (1.0 / 3.0)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    sweep(radii, k_con_arrays(frame), label="mean over converged trials", xlabel="radius r", ax=ax)
+    ax.plot(radii, [r["mean_capped"] for r in rows], "k--", lw=0.8,
+            label=f"mean with censored runs counted as {K_MAX}")  # fmt: skip
+    ax.axvline(best["radius"], color="red", lw=0.8, label=f"optimal r = {best['radius']:g}")
+    ax.axvline(equal_count, color="grey", ls=":", lw=0.8,
+               label=f"2D optimum's neighbour count: r = {equal_count:.2f}")  # fmt: skip
+    ax.set_title(f"Figure 8 in 3D: WVEM, N = 201, L = {box:g}")
+    ax.legend(fontsize="small")
+    summary = {
+        "points": rows,
+        "optimal_radius": best["radius"],
+        "optimal_neighbours": neighbours_expected(best["radius"], 3),
+        "k_max": K_MAX,
+        "optimal_radius_2d": OPTIMAL_RADIUS_2D,
+        "optimal_neighbours_2d": count_2d,
+        "equal_count_radius": equal_count,
+        "box": box,
+        "optimal_radius_rule": "smallest mean k_con with censored runs counted as k_max",
+    }
+    return Outcome("3d-radius", frame, summary, fig)
