@@ -60,9 +60,11 @@ them: the plain flight is the one above, bit for bit and as fast. Given:
   rounds over the kept messages (round r from the senders' round r - 1 of
   step k - delay), each drone's own. In stage 5 the alignment, repulsion and
   attraction sums come from the kept messages
-  (:func:`~flocknav.kernels.flocking.radio_sums`), each weighted by the
-  layer its sender broadcast; the pair statistics (collisions, the closest
-  pair) stay physical. No draw is taken from ``rng``.
+  (:func:`~flocknav.kernels.flocking.radio_sums`; with a delay, taken in
+  stage 4 already, message by message as they are kept), each weighted by
+  the layer its sender broadcast; the pair pass of stage 5 then counts the
+  pair statistics alone (collisions, the closest pair: physical). No draw
+  is taken from ``rng``.
 """
 
 from __future__ import annotations
@@ -98,6 +100,7 @@ from flocknav.kernels.flocking import (
     live_cohesion,
     radio_receive,
     radio_sums,
+    radio_work,
     wreck_pairs,
 )
 from flocknav.kernels.grid import grid_shape, is_small_box, minimum_image, wrap_coordinate
@@ -294,8 +297,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     cap0 = 16 * nr_ + 16
     csr = (np.zeros(nr_ + 1, np.int64), np.empty(cap0, np.int64), np.empty(cap0),
            np.empty(cap0), np.empty(cap0), np.empty(cap0), np.empty(cap0))  # fmt: skip
-    work = (np.empty(nr_, np.int64), np.empty(2, np.int64), np.empty(nr_, np.int64),
-            np.empty(nr_), np.empty(nr_))  # fmt: skip
+    work = radio_work(nr_)
     record_radio = sent_out.shape[0] > 0
     sequential = not flocking and update == SEQUENTIAL
     if flocking:  # (the noise variants are the alignment models')
@@ -325,8 +327,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     dem = np.zeros(n)
     layer = np.empty(n, np.int64)
     queue = np.empty(n, np.int64)  # the hop search's
-    wu = np.empty(n)
-    wv = np.empty(n)
+    wu = np.zeros(n)
+    wv = np.zeros(n)
     nu = np.empty(n)
     nv = np.empty(n)
     nw = np.empty(n if vectorial else 0)  # the weights' sums W_i
@@ -475,8 +477,9 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
             settings = (radio_set[1], radio_set[4], radio_set[5], int(radio_set[3]),
                         radio_reach, radius, radio_key[0], hops + 1)  # fmt: skip
             csr, work, sent_k, lost_k, n_alpha = radio_receive(
-                st, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work
-            )
+                st, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work,
+                (weights, ra2, forces, sums),
+            )  # fmt: skip
             final = ring[5][dst, hops - 1]
             for p in range(n):
                 layer[p] = final[ids[p]]
@@ -533,10 +536,11 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
         if flocking:
             # Every pair term of the step in one pass: alignment, repulsion,
             # attraction (eq. 16-17), and the closest pairs and collisions.
-            for p in range(n):
-                w = weights[layer[p]]
-                wu[p] = w * u[p]
-                wv[p] = w * v[p]
+            if not radio:  # (with radio, the pairs' statistics alone)
+                for p in range(n):
+                    w = weights[layer[p]]
+                    wu[p] = w * u[p]
+                    wv[p] = w * v[p]
             if masked:
                 for p in range(n):
                     if gone[p]:
@@ -544,7 +548,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                         px[p] = math.inf
             step2 = all_sums(
                 st, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2,
-                math.inf if record_sep else best2, sums,
+                math.inf if record_sep else best2, sums, radio,
             )  # fmt: skip
             for p in range(n):
                 if masked and gone[p]:
@@ -553,7 +557,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                 if sums[ZERO, p] > 1.0:  # another drone at the same point
                     step2 = 0.0
             best2 = min(best2, step2)
-            if radio:  # alignment and forces from the kept messages instead
+            if radio and src == dst:  # alignment and forces from the kept messages
                 radio_sums(csr, alpha, gone, ring[5][src, hops - 1], weights, ra2, forces, sums)
             if masked:
                 for p in range(n):

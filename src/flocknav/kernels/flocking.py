@@ -105,6 +105,24 @@ def _flight_sums(bx, by, bu, bv, xi, yi, ra2, forces, reach2, s2, best2, out, p)
     out[MIND2, p] = _closest(bx, by, xi, yi, reach2) if closer > 0.0 else np.inf
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pair_stats(bx, by, xi, yi, reach2, s2, best2, out, p):
+    """The pair statistics of :func:`_flight_sums` alone (rows ``CLOSE, ZERO, MIND2``)."""
+    close = 0.0
+    zero = 0.0
+    closer = 0.0
+    for t in range(bx.shape[0]):
+        dx = xi - bx[t]
+        dy = yi - by[t]
+        d2 = dx * dx + dy * dy
+        close += 1.0 if d2 < s2 else 0.0
+        zero += 1.0 if d2 == 0.0 else 0.0
+        closer += 1.0 if (d2 > 0.0) & (d2 <= reach2) & (d2 < best2) else 0.0
+    out[CLOSE, p] = close
+    out[ZERO, p] = zero
+    out[MIND2, p] = _closest(bx, by, xi, yi, reach2) if closer > 0.0 else np.inf
+
+
 @njit(cache=True, nogil=True)
 def _closest(bx, by, xi, yi, reach2):
     """The smallest squared distance ``0 < d^2 <= reach2`` to a candidate (inf if none).
@@ -140,10 +158,14 @@ def _closest(bx, by, xi, yi, reach2):
 
 
 @njit(cache=True, nogil=True)
-def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, out):
+def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, out,
+             stats_only=False):  # fmt: skip
     """:func:`_flight_sums` of every drone: band by band, or over all drones when ``brute``.
 
-    Returns ``best2`` lowered to the smallest squared pair distance within reach seen.
+    ``stats_only``: the pair statistics alone (:func:`_pair_stats`; rows
+    ``SA ... FY`` of ``out`` untouched, ``wu, wv`` unread: the radio's sums
+    come from the messages). Returns ``best2`` lowered to the smallest
+    squared pair distance within reach seen.
     """
     n = s.shape[1]
     x = s[X]
@@ -155,7 +177,10 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
             for q in range(n):  # the image of q nearest p, as the bands shift them
                 bx[q] = x[q] + (minimum_image(x[q] - x[p], box) - (x[q] - x[p]))
                 by[q] = y[q] + (minimum_image(y[q] - y[p], box) - (y[q] - y[p]))
-            _flight_sums(bx, by, wu, wv, x[p], y[p], ra2, forces, reach2, s2, best2, out, p)
+            if stats_only:
+                _pair_stats(bx, by, x[p], y[p], reach2, s2, best2, out, p)
+            else:
+                _flight_sums(bx, by, wu, wv, x[p], y[p], ra2, forces, reach2, s2, best2, out, p)
             best2 = min(best2, out[MIND2, p])
         return best2
     mx, my = grid[0], grid[1]
@@ -173,6 +198,11 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
         for cx in range(mx):
             t0 = col[cx]
             t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach
+            if stats_only:
+                for p in range(start[cy * mx + cx], start[cy * mx + cx + 1]):
+                    _pair_stats(bx[t0:t8], by[t0:t8], x[p], y[p], reach2, s2, best2, out, p)
+                    best2 = min(best2, out[MIND2, p])
+                continue
             for p in range(start[cy * mx + cx], start[cy * mx + cx + 1]):
                 _flight_sums(
                     bx[t0:t8], by[t0:t8], bu[t0:t8], bv[t0:t8], x[p], y[p],
@@ -375,7 +405,7 @@ def _gaussians(hs, stream):
 
 
 @njit(cache=True, nogil=True)
-def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work):
+def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work, flight):
     """Stage 4 with radio: this step's messages, received and kept, and the layers from them.
 
     ``s``, ``ids``, ``alpha``, ``gone``: the sorted state, labels, alpha
@@ -386,23 +416,44 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work)
     when ``rok`` is false there). ``radio``: ``(p_loss, sigma_pos,
     sigma_heading, max_neighbours (0: all), reach R, radius r, key, far)``.
     ``csr``: ``(off, nj, ndx, ndy, nd2, nu, nv)``, each receiver's kept
-    messages (by sorted position; grown as needed); ``work``: scratch of
-    the sender grid ``(order, cstart, cell, bx, by)``: the senders that
-    broadcast, sorted by cell (labels ``order``, sent positions ``bx, by``).
+    messages (by sorted position; grown as needed); ``work``: scratch
+    (:func:`radio_work`): the sender grid (the senders that broadcast, sorted
+    by cell: labels ``order``, sent positions ``bx, by``, cell starts
+    ``cstart``), and one receiver's candidates and messages.
 
-    Returns ``(csr, delivered, lost, n_alpha)`` and writes ``layer`` codes
-    into ``rcode[dst]`` by label.
+    A receiver's candidates are the senders of the 3 x 3 block of cells
+    around it, in the order of the cells (row by row) and, within a cell, of
+    the labels. A branch-free pass over each run of the block keeps those
+    within a hair more than the window (periodic images by the run's shift);
+    only these go through the exact test (by the minimum image), the hash,
+    the noise and the loss. Results do not depend on the first pass: it
+    keeps every candidate the exact test can accept, in the same order.
+
+    ``flight``: ``(weights, ra2, forces, out)`` as for :func:`radio_sums`.
+    With a delay (``src != dst``) the senders' codes are all known already:
+    each receiver's layer and its rows ``SA, CA, FX, FY`` of ``out``
+    (:func:`radio_sums`, term for term) are then taken from its kept
+    messages at once, and ``csr`` is left as it is; without one, ``csr``
+    gets the kept messages, the layers come after all are received, and the
+    sums are :func:`radio_sums`'s.
+
+    Returns ``(csr, work, delivered, lost, n_alpha)`` and writes ``layer``
+    codes into ``rcode[dst]`` by label.
     """
     rx, ry, ru, rv, rok, rcode = ring
     p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = radio
     off, nj, ndx, ndy, nd2, nu, nv = csr
-    order, cstart, cell, bx, by = work
+    order, cstart, cell, bx, by, cand, mj, mdx, mdy, md2, rank, lossu, lo, hi, shx, shy = work
     n = s.shape[1]
     px = s[X]
     py = s[Y]
     pu = s[2]
     pv = s[3]
     hops = rcode.shape[1]
+    weights, ra2, forces, out = flight
+    r_rep, r_att, k_rep, k_att = forces
+    inline = src != dst
+    best_code = np.empty(hops, np.int64)
     # Step k's broadcasts (a failed drone sends nothing).
     n_alpha = 0
     for p in range(n):
@@ -428,8 +479,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work)
     mx, my, h, x0, y0 = grid
     brute = box > 0.0 and mx < 3
     ncell = 1 if brute else mx * my
-    if cstart.shape[0] < ncell + 1:
-        cstart = np.empty(ncell + 1, np.int64)
+    if cstart.shape[0] < 2 * ncell + 2:
+        cstart = np.empty(2 * ncell + 2, np.int64)
     cstart[: ncell + 1] = 0
     sending = rok[src]
     for j in range(n):  # (only the drones that broadcast at step k - delay)
@@ -439,7 +490,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work)
             cstart[c + 1] += 1
     for c in range(ncell):
         cstart[c + 1] += cstart[c]
-    fill = cstart[:ncell].copy()
+    fill = cstart[ncell + 1 : 2 * ncell + 1]
+    fill[:] = cstart[:ncell]
     for j in range(n):  # (labels in increasing order within a cell)
         if sending[j]:
             c = cell[j]
@@ -448,17 +500,33 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work)
             bx[t] = sx[j]
             by[t] = sy[j]
             fill[c] = t + 1
-    reach2 = reach * reach
     win2 = window * window * (1.0 + 1e-12)  # (then the exact test, as the controller's)
-    lo = np.empty(9, np.int64)
-    hi = np.empty(9, np.int64)
-    shx = np.empty(9)
-    shy = np.empty(9)
+    # The first pass's bound: a hair more than the window, so that no rounding of
+    # the shifted images can drop a candidate the exact test accepts.
+    loose = window * (1.0 + 1e-9) + 1e-9 * box
+    loose2 = loose * loose
     r2 = radius * radius
+    noisy_pos = sigma_pos > 0.0
+    # In range: 0 < d2 <= lim2, the same as d2 <= reach2 or sqrt(d2) <= reach.
+    lim2 = _range_limit(reach)
+    if not noisy_pos:
+        lim2 = min(lim2, win2)  # (without noise, the window's test too)
+    # A received position is at least (sent distance - sigma_pos rho) away: beyond
+    # reach by more than rounding, it is out of range whatever its angle.
+    slack = reach * (1.0 + 1e-9) + 1e-9 * box
     total = 0
+    last = -1
+    nr = 0
     for p in range(n):
         if _is_gone(gone, p):  # a failed drone receives nothing
             off[p + 1] = total
+            if inline:
+                for rnd in range(1, hops):
+                    rcode[dst, rnd, ids[p]] = 1 if alpha[p] else far
+                out[SA, p] = 0.0
+                out[CA, p] = 0.0
+                out[FX, p] = 0.0
+                out[FY, p] = 0.0
             continue
         i = ids[p]
         xi = px[p]
@@ -468,23 +536,60 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work)
             nr = 1
             lo[0] = 0
             hi[0] = cstart[1]
+            shx[0] = math.nan  # (every sender at its minimum image)
+            shy[0] = math.nan
         else:
-            nr = block_runs(cell_index(xi, yi, mx, my, h, x0, y0), mx, my, box, cstart,
-                            lo, hi, shx, shy)  # fmt: skip
-        span = 0
-        for r in range(nr):
-            span += hi[r] - lo[r]
-        if total + span > nj.shape[0]:
-            size = 2 * nj.shape[0] + span
-            nj = _grown_int(nj, size, total)
-            ndx = _grown(ndx, size, total)
-            ndy = _grown(ndy, size, total)
-            nd2 = _grown(nd2, size, total)
-            nu = _grown(nu, size, total)
-            nv = _grown(nv, size, total)
-        c0 = total
-        for r in range(nr):
-            for q in range(lo[r], hi[r]):
+            cc = cell_index(xi, yi, mx, my, h, x0, y0)
+            if cc != last:  # (receivers come sorted by cell: mostly the last one's block)
+                nr = block_runs(cc, mx, my, box, cstart, lo, hi, shx, shy)
+                last = cc
+        c = 0
+        if not noisy_pos:
+            # The messages in range, in candidate order: a branch-free pass over
+            # each run of the block (its own image exact, see above), the minimum
+            # image taken only in the runs across the periodic edges.
+            for r in range(nr):
+                if shx[r] == 0.0 and shy[r] == 0.0:
+                    for q in range(lo[r], hi[r]):
+                        dx = xi - bx[q]
+                        dy = yi - by[q]
+                        d2 = dx * dx + dy * dy
+                        j = order[q]
+                        mj[c] = j
+                        mdx[c] = dx
+                        mdy[c] = dy
+                        md2[c] = d2
+                        c += 1 if (d2 > 0.0) & (d2 <= lim2) & (j != i) else 0
+                else:
+                    for q in range(lo[r], hi[r]):
+                        dx = minimum_image(xi - bx[q], box)
+                        dy = minimum_image(yi - by[q], box)
+                        d2 = dx * dx + dy * dy
+                        j = order[q]
+                        mj[c] = j
+                        mdx[c] = dx
+                        mdy[c] = dy
+                        md2[c] = d2
+                        c += 1 if (d2 > 0.0) & (d2 <= lim2) & (j != i) else 0
+        else:
+            # The candidates: the block's senders within a hair more than the
+            # window (by the runs' shifts), in order; then the exact test.
+            m = 0
+            for r in range(nr):
+                if brute:
+                    for q in range(lo[r], hi[r]):
+                        cand[m] = q
+                        m += 1
+                    continue
+                xs = xi - shx[r]
+                ys = yi - shy[r]
+                for q in range(lo[r], hi[r]):
+                    ex = xs - bx[q]
+                    ey = ys - by[q]
+                    cand[m] = q
+                    m += 1 if ex * ex + ey * ey <= loose2 else 0
+            for t in range(m):
+                q = cand[t]
                 xj = bx[q]
                 yj = by[q]
                 dx = minimum_image(xi - xj, box)
@@ -496,52 +601,115 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work)
                 if j == i:
                     continue
                 hs = _chain(hk, j)
-                if sigma_pos > 0.0:
-                    z1, z2 = _gaussians(hs, 1)
-                    xj = xj + sigma_pos * z1
-                    yj = yj + sigma_pos * z2
-                    dx = minimum_image(xi - xj, box)
-                    dy = minimum_image(yi - yj, box)
-                    d2 = dx * dx + dy * dy
-                if not (d2 > 0.0 and (d2 <= reach2 or math.sqrt(d2) <= reach)):
+                u1 = 1.0 - _uniform(_chain(hs, 1))  # (_gaussians(hs, 1), in two halves)
+                rho = math.sqrt(-2.0 * math.log(u1))
+                if math.sqrt(d2) - sigma_pos * rho * (1.0 + 1e-9) > slack:
+                    continue  # out of range whatever the angle: neither delivered nor lost
+                u2 = _uniform(_chain(hs, 2))
+                xj = xj + sigma_pos * (rho * math.cos(_TWO_PI * u2))
+                yj = yj + sigma_pos * (rho * math.sin(_TWO_PI * u2))
+                dx = minimum_image(xi - xj, box)
+                dy = minimum_image(yi - yj, box)
+                d2 = dx * dx + dy * dy
+                if not (d2 > 0.0 and d2 <= lim2):
                     continue  # out of range: neither delivered nor lost
-                if p_loss > 0.0 and _uniform(_chain(hs, 0)) < p_loss:
-                    lost += 1
-                    continue
-                delivered += 1
-                hu = ru[src, j]
-                hv = rv[src, j]
-                if sigma_heading > 0.0:
-                    z3, _ = _gaussians(hs, 3)
-                    dt = sigma_heading * z3
-                    cd = math.cos(dt)
-                    sd = math.sin(dt)
-                    hu, hv = hu * cd - hv * sd, hu * sd + hv * cd
-                nj[total] = j
-                ndx[total] = dx
-                ndy[total] = dy
-                nd2[total] = d2
-                nu[total] = hu
-                nv[total] = hv
-                total += 1
-        if max_nb > 0 and total - c0 > max_nb:  # the nearest K: by distance, then label
-            for t in range(c0, c0 + max_nb):
-                best = t
-                for e in range(t + 1, total):
-                    if nd2[e] < nd2[best] or (nd2[e] == nd2[best] and nj[e] < nj[best]):
-                        best = e
-                if best != t:
-                    nj[t], nj[best] = nj[best], nj[t]
-                    ndx[t], ndx[best] = ndx[best], ndx[t]
-                    ndy[t], ndy[best] = ndy[best], ndy[t]
-                    nd2[t], nd2[best] = nd2[best], nd2[t]
-                    nu[t], nu[best] = nu[best], nu[t]
-                    nv[t], nv[best] = nv[best], nv[t]
-            total = c0 + max_nb
+                mj[c] = j
+                mdx[c] = dx
+                mdy[c] = dy
+                md2[c] = d2
+                c += 1
+        if p_loss > 0.0:  # each in-range message lost with probability p_loss
+            for e in range(c):
+                lossu[e] = _uniform(_chain(_chain(hk, mj[e]), 0))
+            kept = 0
+            for e in range(c):
+                mj[kept] = mj[e]
+                mdx[kept] = mdx[e]
+                mdy[kept] = mdy[e]
+                md2[kept] = md2[e]
+                kept += 0 if lossu[e] < p_loss else 1
+            lost += c - kept
+            c = kept
+        delivered += c
+        # 3. The kept messages: all, or the nearest K (by distance, then label) in
+        # that order.
+        keep = c
+        if max_nb > 0 and c > max_nb:
+            keep = max_nb
+            _nearest(mj, md2, c, keep, rank)
+        else:
+            for e in range(c):
+                rank[e] = e
+        if inline:  # the layer and the sums at once, from the kept messages
+            for rnd in range(1, hops):
+                best_code[rnd] = far
+            sa = 0.0
+            ca = 0.0
+            fx = 0.0
+            fy = 0.0
+            led = alpha[p]
+            for t in range(0 if led else keep):  # (an alpha drone's are neither)
+                e = rank[t]
+                j = mj[e]
+                d2 = md2[e]
+                if d2 <= r2:
+                    for rnd in range(1, hops):
+                        best_code[rnd] = min(best_code[rnd], rcode[src, rnd - 1, j])
+                if d2 <= ra2:
+                    hu = ru[src, j]
+                    hv = rv[src, j]
+                    if sigma_heading > 0.0:
+                        z3, _ = _gaussians(_chain(hk, j), 3)
+                        dt = sigma_heading * z3
+                        cd = math.cos(dt)
+                        sd = math.sin(dt)
+                        hu, hv = hu * cd - hv * sd, hu * sd + hv * cd
+                    w = weights[rcode[src, hops - 1, j]]
+                    ca += w * hu
+                    sa += w * hv
+                d = math.sqrt(d2)
+                if d <= r_att:
+                    f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
+                    fx += f * mdx[e]
+                    fy += f * mdy[e]
+            for rnd in range(1, hops):
+                rcode[dst, rnd, i] = 1 if led else min(far, best_code[rnd] + 1)
+            out[SA, p] = sa
+            out[CA, p] = ca
+            out[FX, p] = fx
+            out[FY, p] = fy
+            continue
+        if total + keep > nj.shape[0]:
+            size = 2 * nj.shape[0] + keep
+            nj = _grown_int(nj, size, total)
+            ndx = _grown(ndx, size, total)
+            ndy = _grown(ndy, size, total)
+            nd2 = _grown(nd2, size, total)
+            nu = _grown(nu, size, total)
+            nv = _grown(nv, size, total)
+        for t in range(keep):
+            e = rank[t]
+            j = mj[e]
+            hu = ru[src, j]
+            hv = rv[src, j]
+            if sigma_heading > 0.0:
+                z3, _ = _gaussians(_chain(hk, j), 3)
+                dt = sigma_heading * z3
+                cd = math.cos(dt)
+                sd = math.sin(dt)
+                hu, hv = hu * cd - hv * sd, hu * sd + hv * cd
+            w = total + t
+            nj[w] = j
+            ndx[w] = mdx[e]
+            ndy[w] = mdy[e]
+            nd2[w] = md2[e]
+            nu[w] = hu
+            nv[w] = hv
+        total += keep
         off[p + 1] = total
     # The layers: H - 1 relay rounds, round r from the senders' round r - 1 of
     # step k - delay (of this step when there is no delay: src == dst).
-    for rnd in range(1, hops):
+    for rnd in range(1, hops if not inline else 1):
         for p in range(n):
             i = ids[p]
             if alpha[p] or _is_gone(gone, p):
@@ -552,7 +720,63 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work)
                 if nd2[e] <= r2:
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
-    return (off, nj, ndx, ndy, nd2, nu, nv), (order, cstart, cell, bx, by), delivered, lost, n_alpha
+    work = (order, cstart, cell, bx, by, cand, mj, mdx, mdy, md2, rank, lossu, lo, hi, shx, shy)
+    return (off, nj, ndx, ndy, nd2, nu, nv), work, delivered, lost, n_alpha
+
+
+@njit(cache=True, nogil=True)
+def _range_limit(reach):
+    """The largest ``d2`` with ``d2 <= reach ** 2`` or ``sqrt(d2) <= reach``: a message's range."""
+    reach2 = reach * reach
+    if not reach2 < math.inf:
+        return reach2
+    t = reach2
+    while math.sqrt(np.nextafter(t, math.inf)) <= reach:
+        t = np.nextafter(t, math.inf)
+    while t > 0.0 and math.sqrt(t) > reach:
+        t = np.nextafter(t, -math.inf)
+    return max(reach2, t)
+
+
+@njit(cache=True, nogil=True)
+def radio_work(n):
+    """The scratch space of :func:`radio_receive` for ``n`` drones."""
+    return (np.empty(n, np.int64), np.empty(2, np.int64), np.empty(n, np.int64),
+            np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64),
+            np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n),
+            np.empty(9, np.int64), np.empty(9, np.int64), np.empty(9), np.empty(9))  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _nearest(mj, md2, c, keep, rank):
+    """The ``keep`` smallest of messages ``0 .. c - 1`` by ``(md2, mj)``, in that order.
+
+    Writes their indices into ``rank[:keep]``. Labels are distinct, so the
+    order is total and the result is the selection sort's. Few messages
+    (the common case): each one's rank counted; many: a selection sort of
+    the indices.
+    """
+    if c <= 32:
+        for e in range(c):
+            de = md2[e]
+            je = mj[e]
+            below = 0
+            for f in range(c):
+                df = md2[f]
+                below += 1 if (df < de) | ((df == de) & (mj[f] < je)) else 0
+            if below < keep:
+                rank[below] = e
+        return
+    for e in range(c):
+        rank[e] = e
+    for t in range(keep):
+        best = t
+        for e in range(t + 1, c):
+            a = rank[e]
+            b = rank[best]
+            if md2[a] < md2[b] or (md2[a] == md2[b] and mj[a] < mj[b]):
+                best = e
+        rank[t], rank[best] = rank[best], rank[t]
 
 
 @njit(cache=True, nogil=True)
