@@ -320,8 +320,6 @@ def test_wrong_state_kind_is_refused():
         (["--dim", "4"], "dim: got 4, must be 2 or 3"),
         (["--dim", "3", "--elevation", "2.0"], "elevation: got 2.0"),
         (["--elevation", "0.5"], "elevation: got 0.5, must be 0 with dim 2"),
-        (["--dim", "3", "--record", "x.nc"], "--record with --dim 3 is not supported yet"),
-        (["--dim", "3", "--plot", "x.png"], "--plot with --dim 3 is not supported yet"),
     ],
 )
 def test_cli_refuses_in_one_line(args, message, tmp_path, monkeypatch):

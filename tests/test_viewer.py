@@ -513,6 +513,24 @@ def test_a_3d_page_rotates_when_dragged(opened, align_traj, tmp_path):
     view.page.wait_for_function("window.flocknav.frame() > 32")
 
 
+def test_a_3d_runs_page_plays_with_trails(opened, tmp_path):
+    """A page of a real 3D alignment run (flocknav align --dim 3): its drones in the cube."""
+    trials = fn.run_trials(
+        fn.AlignmentParams(agents=AGENTS, box=2.4, dim=3, elevation=0.4),
+        fn.RunParams(threshold=None, max_steps=60, record_every=2),
+        trials=1, seed=0, workers=1,
+    )  # fmt: skip
+    view = opened(Trajectory.from_trials(trials))
+    assert view.js("[window.flocknav.dims, window.flocknav.frames]") == [3, 31]
+    view.page.check("#trails")
+    view.seek_with_slider(20)
+    rgb = np.asarray(view.canvas_image()).astype(int)
+    purple = (abs(rgb - [148, 103, 189]) < 30).all(axis=2)  # #9467bd: the gamma drones
+    assert purple.sum() > 50
+    view.page.click("#play")
+    view.page.wait_for_function("window.flocknav.frame() > 22")
+
+
 @pytest.mark.parametrize(
     ("params", "frames"),
     [

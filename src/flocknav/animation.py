@@ -1,7 +1,9 @@
 """Animations of recorded runs: GIF (Pillow) or MP4 (ffmpeg from the imageio-ffmpeg wheel).
 
 Each frame shows the drones coloured by layer, the step, the consistency
-degree and the layer counts. Files are written to a temporary name and
+degree and the layer counts; a 3D recording is drawn as 3D arrows in the
+cube, in a fixed view or one that turns once around the vertical axis over
+the animation (``rotate``). Files are written to a temporary name and
 renamed when complete, so a failed or interrupted render leaves nothing.
 """
 
@@ -63,13 +65,17 @@ def animate(
     stride: int = 1,
     fps: float = 20.0,
     progress: Callable[[int], None] | None = None,
+    rotate: bool = False,
 ) -> int:
     """Render one trial of ``traj`` to ``out`` (.gif or .mp4); returns the number of frames.
 
     Every ``stride``-th recorded snapshot becomes a frame, shown at ``fps``
-    frames per second; ``progress(done)`` is called after each frame.
+    frames per second; ``progress(done)`` is called after each frame. A 3D
+    recording is drawn in 3D; ``rotate`` turns its view once around the
+    vertical axis over the animation (else the view is fixed).
     ``ValueError`` before any work for a bad output, fps or stride (see
-    :func:`check_output`), an unknown trial or one with no snapshot.
+    :func:`check_output`), an unknown trial or one with no snapshot, or
+    ``rotate`` with a 2D recording.
     """
     import matplotlib
 
@@ -80,7 +86,10 @@ def animate(
 
     out = Path(out)
     check_output(out, fps, stride)
+    check_rotate(traj, rotate)
     picks = list(range(0, traj.check_trial(trial), stride))
+    if traj.dim == 3:
+        return _animate3d(traj, out, trial, picks, fps, progress, rotate)
     i = traj._index(trial)
     reference = traj.reference()
     box = traj.box
@@ -104,6 +113,65 @@ def animate(
                     f"step {int(traj.steps[s])}\nDeg = {deg:.4f}\n"
                     "  ".join(f"{name} {c}" for name, c in zip(names, counts, strict=True)),
                     transform=ax.transAxes, va="top", fontsize="small", family="monospace",
+                    bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
+                )  # fmt: skip
+                fig.canvas.draw()
+                write(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())  # type: ignore[attr-defined]
+                if progress:
+                    progress(n + 1)
+    finally:
+        plt.close(fig)
+    return len(picks)
+
+
+def check_rotate(traj: Trajectory, rotate: bool) -> None:
+    """Refuse ``rotate`` for a 2D recording (only a 3D view turns)."""
+    if rotate and traj.dim == 2:
+        raise ValueError("rotate: the recording is 2D; only a 3D recording's view can rotate")
+
+
+def _caption(step: int, deg: float, counts: np.ndarray, names: list[str]) -> str:
+    return f"step {step}\nDeg = {deg:.4f}\n" + "  ".join(
+        f"{name} {c}" for name, c in zip(names, counts, strict=True)
+    )
+
+
+def _animate3d(
+    traj: Trajectory,
+    out: Path,
+    trial: int,
+    picks: list[int],
+    fps: float,
+    progress: Callable[[int], None] | None,
+    rotate: bool,
+) -> int:
+    """:func:`animate` of a 3D recording: 3D arrows in a fixed or turning view."""
+    import matplotlib.pyplot as plt
+
+    from flocknav.plots import VIEW_3D, _span3, quiver3d
+    from flocknav.state import consistency_3d
+
+    i = traj._index(trial)
+    pos, e = traj.positions(trial), traj.directions(trial)
+    limits = _span3(pos, traj.box)  # one view for the whole run
+    reference = traj.reference_vector()
+    hops = traj.hops
+    names = [name for name, _ in layer_styles(hops).values()]
+    fig = plt.figure(figsize=(6.5, 6.5), dpi=80)
+    ax: Any = fig.add_subplot(projection="3d")
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=1.0)
+    try:
+        with atomic(out) as tmp, _Writer(tmp, fps) as write:
+            for n, s in enumerate(picks):
+                ax.clear()
+                lay = traj.layer[i, s]
+                quiver3d(pos[s], e[s], lay, box=traj.box, hops=hops, limits=limits, ax=ax)
+                turn = 360.0 * n / len(picks) if rotate else 0.0
+                ax.view_init(elev=VIEW_3D[0], azim=VIEW_3D[1] + turn)
+                deg = consistency_3d(e[s], reference, lay == 1)
+                ax.text2D(
+                    0.02, 0.02, _caption(int(traj.steps[s]), deg, layer_counts(lay, hops), names),
+                    transform=ax.transAxes, va="bottom", fontsize="small", family="monospace",
                     bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
                 )  # fmt: skip
                 fig.canvas.draw()

@@ -237,7 +237,7 @@ def _check_files(out: Path | None, record: Path | None, plot: Path | None) -> No
         _check_figure("plot", plot)
 
 
-def _check_view(view: Path | None, frames: int, drones: int) -> None:
+def _check_view(view: Path | None, frames: int, drones: int, dims: int = 2) -> None:
     """Refuse a ``--view`` page of the wrong kind, or one that could be too large, before work."""
     if view is None:
         return
@@ -245,7 +245,7 @@ def _check_view(view: Path | None, frames: int, drones: int) -> None:
 
     check_output(view, "view")
     check_writable("view", view)
-    check_run_page(frames, drones, "--record-every")
+    check_run_page(frames, drones, "--record-every", dims=dims)
 
 
 def _check_figure(option: str, path: Path) -> None:
@@ -392,12 +392,8 @@ def _align(options: dict[str, Any]) -> None:
     try:
         _check_files(out, record, plot)
         params, run, batch = resolve_align(options, config)
-        if params.dim == 3:
-            for name in ("record", "plot", "view"):
-                if options[name] is not None:
-                    raise ValueError(f"{name}: --{name} with --dim 3 is not supported yet")
         every = batch["record_every"]
-        _check_view(page, run.max_steps // every + 1, params.agents)
+        _check_view(page, run.max_steps // every + 1, params.agents, params.dim)
         check_trials_memory(params, replace(run, record_every=every) if recording else run,
                             batch["trials"], batch["workers"])  # fmt: skip
         if plot is not None:  # trial 0 again, recorded at every step
@@ -834,11 +830,21 @@ def animate(
     fps: Annotated[
         float, typer.Option(help="Frames per second: 0.002 to 100 for a GIF, 0.001 to 1000 for MP4")
     ] = 20.0,
+    rotate: Annotated[
+        bool,
+        typer.Option(
+            help="3D recordings: turn the view once around the vertical axis "
+            "[default: a fixed view]"
+        ),
+    ] = False,
     quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
 ) -> None:
-    """Render a recorded run to a GIF or MP4, coloured by layer, with Deg(k) and layer counts."""
+    """Render a recorded run to a GIF or MP4, coloured by layer, with Deg(k) and layer counts.
+
+    A 3D recording is drawn as 3D arrows in the cube, in a fixed view or (--rotate) a turning one.
+    """
     from flocknav.animation import animate as render
-    from flocknav.animation import check_output
+    from flocknav.animation import check_output, check_rotate
     from flocknav.trajectory import Trajectory
 
     try:
@@ -846,12 +852,15 @@ def animate(
         check_writable("output", output)
         require("animate", "video", "matplotlib", "xarray", "h5netcdf", "imageio", "imageio_ffmpeg")
         traj = Trajectory.read(trajectory)
+        check_rotate(traj, rotate)
         frames = len(range(0, traj.check_trial(trial), stride))
     except ValueError as exc:
         raise _fail(str(exc)) from None
     with _progress(frames, "frames", quiet) as progress:
-        done = render(traj, output, trial=trial, stride=stride, fps=fps, progress=progress)
-    typer.echo(f"flocknav animate: {done} frames of trial {trial} ({traj.kind}) -> {output}")
+        done = render(traj, output, trial=trial, stride=stride, fps=fps, progress=progress,
+                      rotate=rotate)  # fmt: skip
+    dims = " 3D" if traj.dim == 3 else ""
+    typer.echo(f"flocknav animate: {done} frames of trial {trial} ({traj.kind}{dims}) -> {output}")
 
 
 @app.command("view")
@@ -1114,7 +1123,8 @@ def plot(
     from flocknav.plots import figure
 
     save_figure(figure(traj, trial), output)
-    typer.echo(f"flocknav plot: trial {trial} ({traj.kind}) -> {output}")
+    typer.echo(f"flocknav plot: trial {trial} ({traj.kind}{' 3D' if traj.dim == 3 else ''}) "
+               f"-> {output}")  # fmt: skip
 
 
 def _tune_objectives() -> str:

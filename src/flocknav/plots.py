@@ -2,7 +2,9 @@
 
 Layer colours follow the paper: alpha red, beta blue, gamma purple. In
 trajectory plots the informed drone is red, its followers blue and drones
-that left the flock black.
+that left the flock black. 3D recordings: :func:`snapshot3d` (a 3D view with
+top and side views, returns the Figure), :func:`deviation3d` and
+:func:`trajectories3d`.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from flocknav.state import wrap_angle
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.axes3d import Axes3D
 
     from flocknav.scenarios.obstacles import Obstacle
     from flocknav.scenarios.paths import Path
@@ -221,7 +224,8 @@ def sweep(
 
 def figure(traj: Trajectory, trial: int = 0) -> Figure:
     """The natural figure of a recorded run: final snapshot and deviations for
-    alignment runs, trajectories for flights.
+    alignment runs, trajectories for flights. A 3D run: the final 3D snapshot
+    with its top and side views (:func:`snapshot3d`) and :func:`deviation3d`.
 
     ``ValueError`` for an unknown trial or one with no recorded snapshot.
     """
@@ -232,6 +236,8 @@ def figure(traj: Trajectory, trial: int = 0) -> Figure:
 
     k = traj.check_trial(trial)
     i = traj._index(trial)
+    if traj.dim == 3:
+        return _figure3d(traj, trial, i, k)
     pos = np.stack([traj.x[i, :k], traj.y[i, :k]], axis=-1)
     params = traj.params
     if traj.kind == "align":
@@ -250,6 +256,348 @@ def figure(traj: Trajectory, trial: int = 0) -> Figure:
                  obstacles=scenario.obstacles, ax=ax)  # fmt: skip
     ax.set_title(f"{traj.kind}: k_beta = {params['k_beta']:g}, regulation "
                  f"{'on' if params['regulation'] else 'off'}")  # fmt: skip
+    return fig
+
+
+# The 3D view's default camera: elevation and azimuth in degrees (matplotlib's view_init).
+VIEW_3D = (22.0, -58.0)
+# Projections drawn beside the 3D view: name, axis pair, axis labels.
+_PLANES = {"top": ((0, 1), ("x", "y")), "side": ((0, 2), ("x", "z"))}
+
+
+def _span3(pos: np.ndarray, box: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis, the range a 3D picture shows: the cube [0, L] or the drones' bounds."""
+    if box:
+        return np.zeros(3), np.full(3, float(box))
+    lo = np.nanmin(pos.reshape(-1, 3), axis=0)
+    hi = np.nanmax(pos.reshape(-1, 3), axis=0)
+    pad = 0.05 * float(max(hi - lo)) + 0.5
+    return lo - pad, hi + pad
+
+
+def quiver3d(
+    positions: np.ndarray,
+    headings: np.ndarray,
+    layers: np.ndarray,
+    *,
+    box: float | None = None,
+    arrow: float | None = None,
+    hops: int = 2,
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
+    legend: bool = True,
+    obstacles: Sequence[Any] = (),
+    ax: Axes3D | None = None,
+) -> Axes3D:
+    """Drones as 3D arrows coloured by layer (or by hop), the cube ``[0, L]^3`` drawn.
+
+    ``positions`` and ``headings`` (unit vectors) are (N, 3); ``arrow`` is
+    the arrow length (default a twentieth of the view); ``limits`` the
+    (lo, hi) per axis (default the cube, or the drones' bounds in open space);
+    ``obstacles``: 3D obstacles (spheres, vertical cylinders, half-spaces of
+    ``flocknav.scenarios.obstacles``), drawn in grey.
+    """
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        ax = plt.figure(figsize=(7, 7)).add_subplot(projection="3d")
+    pos = np.asarray(positions, dtype=float)
+    e = np.asarray(headings, dtype=float)
+    lay = np.asarray(layers)
+    lo, hi = limits if limits is not None else _span3(pos, box)
+    length = arrow if arrow else float(max(hi - lo)) / 20
+    styles = layer_styles(hops, ("red", "blue", "purple"))
+    for code in sorted(styles, reverse=True):  # alpha drawn last
+        sel = lay == code
+        if sel.any():
+            name, colour = styles[code]
+            p, u = pos[sel], length * e[sel]
+            ax.quiver(p[:, 0], p[:, 1], p[:, 2], u[:, 0], u[:, 1], u[:, 2], color=colour,
+                      arrow_length_ratio=0.35, linewidth=1.6 if code == 1 else 0.9,
+                      label=f"{name} ({int(sel.sum())})")  # fmt: skip
+    if box:
+        _cube(ax, float(box))
+    for o in obstacles:
+        _obstacle3d(ax, o, lo, hi)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(float(v) for v in hi - lo))
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    if legend:
+        handles, labels = ax.get_legend_handles_labels()
+        ax.legend(handles[::-1], labels[::-1], loc="upper left", fontsize="small")
+    return ax
+
+
+def _obstacle3d(ax: Axes3D, o: Any, lo: np.ndarray, hi: np.ndarray) -> None:
+    """A 3D obstacle as a grey surface: sphere, vertical cylinder (over the view's height)
+    or half-space (its plane, clipped to the view)."""
+    style = {"color": "grey", "alpha": 0.3, "linewidth": 0.0, "shade": True}
+    u, v = np.meshgrid(np.linspace(0.0, 2 * math.pi, 25), np.linspace(0.0, math.pi, 13))
+    if hasattr(o, "center") and len(o.center) == 3:  # Sphere
+        o3, r = np.asarray(o.center, dtype=float), float(o.radius)
+        ax.plot_surface(o3[0] + r * np.cos(u) * np.sin(v), o3[1] + r * np.sin(u) * np.sin(v),
+                        o3[2] + r * np.cos(v), **style)  # fmt: skip
+    elif hasattr(o, "center_xy"):  # Cylinder
+        (cx, cy), r = o.center_xy, float(o.radius)
+        u, z = np.meshgrid(np.linspace(0.0, 2 * math.pi, 25), np.linspace(lo[2], hi[2], 2))
+        ax.plot_surface(cx + r * np.cos(u), cy + r * np.sin(u), z, **style)
+    elif hasattr(o, "normal") and len(o.normal) == 3:  # HalfSpace
+        n, p = np.asarray(o.normal, dtype=float), np.asarray(o.point, dtype=float)
+        c = int(np.argmax(np.abs(n)))  # solve the plane for its steepest axis
+        a, b = (k for k in range(3) if k != c)
+        ga, gb = np.meshgrid(np.linspace(lo[a], hi[a], 21), np.linspace(lo[b], hi[b], 21))
+        gc = p[c] - (n[a] * (ga - p[a]) + n[b] * (gb - p[b])) / n[c]
+        gc[(gc < lo[c]) | (gc > hi[c])] = np.nan  # clipped to the view
+        grid = [np.empty_like(ga) for _ in range(3)]
+        grid[a], grid[b], grid[c] = ga, gb, gc
+        ax.plot_surface(*grid, **style)
+
+
+def _obstacle2d(ax: Axes, o: Any, axes: tuple[int, int], lo: np.ndarray, hi: np.ndarray) -> None:
+    """A 3D obstacle seen in a top (x-y) or side (x-z) view, in grey."""
+    from matplotlib.patches import Circle, Rectangle
+
+    a, b = axes
+    if hasattr(o, "center") and len(o.center) == 3:  # Sphere: its outline
+        ax.add_patch(Circle((o.center[a], o.center[b]), o.radius, color="grey", alpha=0.5))
+    elif hasattr(o, "center_xy"):  # Cylinder: a disc from above, a band from the side
+        (cx, cy), r = o.center_xy, float(o.radius)
+        if b == 1:
+            ax.add_patch(Circle((cx, cy), r, color="grey", alpha=0.5))
+        else:
+            ax.add_patch(Rectangle((cx - r, lo[b]), 2 * r, hi[b] - lo[b], color="grey", alpha=0.5))
+    elif hasattr(o, "normal") and len(o.normal) == 3:  # HalfSpace: its plane through the view
+        n, p = np.asarray(o.normal, dtype=float), np.asarray(o.point, dtype=float)
+        c = 3 - a - b
+        rest = n[c] * (0.5 * (lo[c] + hi[c]) - p[c])  # the plane at the middle of the hidden axis
+        if abs(n[a]) < 1e-12 and abs(n[b]) < 1e-12:
+            return  # parallel to the view
+        t = np.linspace(-1.0, 1.0, 2) * 2.0 * float(max(hi - lo))
+        mid = p[[a, b]] - n[[a, b]] * rest / float(n[a] ** 2 + n[b] ** 2)
+        ax.plot(mid[0] - n[b] * t, mid[1] + n[a] * t, color="grey", lw=3)
+
+
+def _cube(ax: Axes3D, side: float) -> None:
+    """The twelve edges of the cube [0, side]^3."""
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)]) * side
+    for a in range(8):
+        for b in range(a + 1, 8):
+            if np.count_nonzero(corners[a] != corners[b]) == 1:
+                ax.plot(*zip(corners[a], corners[b], strict=True), color="black", lw=0.6)
+
+
+def projection(
+    positions: np.ndarray,
+    headings: np.ndarray,
+    layers: np.ndarray,
+    plane: str = "top",
+    *,
+    box: float | None = None,
+    arrow: float | None = None,
+    hops: int = 2,
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
+    obstacles: Sequence[Any] = (),
+    ax: Axes | None = None,
+) -> Axes:
+    """A 3D snapshot seen from above (``plane="top"``: x-y) or from the side (``"side"``: x-z).
+
+    Arrows are the headings projected on the plane (short ones point out of it);
+    ``obstacles`` as in :func:`quiver3d`.
+    """
+    if plane not in _PLANES:
+        raise ValueError(f"plane: got {plane!r}, must be one of {', '.join(_PLANES)}")
+    ax = _axes(ax)
+    (a, b), (xa, ya) = _PLANES[plane]
+    pos = np.asarray(positions, dtype=float)
+    e = np.asarray(headings, dtype=float)
+    lay = np.asarray(layers)
+    lo, hi = limits if limits is not None else _span3(pos, box)
+    length = arrow if arrow else float(max(hi - lo)) / 20
+    styles = layer_styles(hops, ("red", "blue", "purple"))
+    for code in sorted(styles, reverse=True):
+        sel = lay == code
+        if sel.any():
+            ax.quiver(pos[sel, a], pos[sel, b], length * e[sel, a], length * e[sel, b],
+                      color=styles[code][1], angles="xy", scale_units="xy", scale=1.0,
+                      width=0.005 if code == 1 else 0.003)  # fmt: skip
+    if box:
+        from matplotlib.patches import Rectangle
+
+        ax.add_patch(Rectangle((0, 0), box, box, fill=False, color="black", lw=0.8))
+    for o in obstacles:
+        _obstacle2d(ax, o, (a, b), lo, hi)
+    ax.set_xlim(lo[a], hi[a])
+    ax.set_ylim(lo[b], hi[b])
+    ax.set_aspect("equal")
+    ax.set_xlabel(xa)
+    ax.set_ylabel(ya)
+    ax.set_title(f"{plane} view ({xa}-{ya})", fontsize="medium")
+    return ax
+
+
+def snapshot3d(
+    positions: np.ndarray,
+    headings: np.ndarray,
+    layers: np.ndarray,
+    *,
+    box: float | None = None,
+    arrow: float | None = None,
+    title: str | None = None,
+    hops: int = 2,
+    view: tuple[float, float] = VIEW_3D,
+    obstacles: Sequence[Any] = (),
+    fig: Figure | None = None,
+) -> Figure:
+    """A 3D snapshot: arrows coloured by layer in a 3D view, with top (x-y) and side (x-z)
+    views beside it; returns the Figure.
+
+    ``positions`` and ``headings`` (unit vectors) are (N, 3); ``box`` the
+    periodic cube's side (None: open space, the view fits the drones);
+    ``view`` the 3D camera's (elevation, azimuth) in degrees; ``obstacles``
+    3D obstacles (spheres, vertical cylinders, half-spaces), drawn in grey in
+    every view. ``fig``: draw into this (empty) figure.
+    """
+    import matplotlib.pyplot as plt
+
+    fig = fig if fig is not None else plt.figure(figsize=(13, 7.5))
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.75, 1.0), hspace=0.3)
+    _snapshot3d_panels(fig, grid[:, 0], (grid[0, 1], grid[1, 1]), positions, headings, layers,
+                       box=box, arrow=arrow, hops=hops, view=view, obstacles=obstacles)  # fmt: skip
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def _snapshot3d_panels(
+    fig: Figure,
+    main: Any,
+    sides: tuple[Any, Any],
+    positions: np.ndarray,
+    headings: np.ndarray,
+    layers: np.ndarray,
+    *,
+    box: float | None,
+    arrow: float | None,
+    hops: int,
+    view: tuple[float, float],
+    obstacles: Sequence[Any] = (),
+) -> None:
+    pos = np.asarray(positions, dtype=float)
+    limits = _span3(pos, box)
+    ax3 = fig.add_subplot(main, projection="3d")
+    quiver3d(pos, headings, layers, box=box, arrow=arrow, hops=hops, limits=limits,
+             obstacles=obstacles, ax=ax3)  # fmt: skip
+    ax3.view_init(elev=view[0], azim=view[1])
+    for spec, plane in zip(sides, ("top", "side"), strict=True):
+        projection(pos, headings, layers, plane, box=box, arrow=arrow, hops=hops, limits=limits,
+                   obstacles=obstacles, ax=fig.add_subplot(spec))  # fmt: skip
+
+
+def deviation3d(
+    steps: np.ndarray,
+    headings: np.ndarray,
+    reference: np.ndarray | None,
+    *,
+    alpha: np.ndarray | None = None,
+    consistency: np.ndarray | None = None,
+    ax: Axes | None = None,
+) -> Axes:
+    """Each drone's angle to the demanded heading over time in 3D, Deg(k) as an inset.
+
+    ``headings`` is (S, N, 3) unit vectors; ``reference`` the unit ``e_d``,
+    or None for the normalised mean heading of each step (VEM); the angle is
+    ``atan2(|e_i x e_d|, e_i . e_d)``. ``alpha`` (N,) marks drones drawn in red.
+    """
+    ax = _axes(ax)
+    e = np.asarray(headings, dtype=float)
+    if reference is None:
+        mean = e.sum(axis=1)
+        norm = np.linalg.norm(mean, axis=1, keepdims=True)
+        ref = np.where(norm > 0.0, mean / np.where(norm > 0.0, norm, 1.0), [1.0, 0.0, 0.0])
+    else:
+        ref = np.broadcast_to(np.asarray(reference, dtype=float), (e.shape[0], 3))
+    cross = np.linalg.norm(np.cross(e, ref[:, None, :]), axis=-1)
+    dev = np.arctan2(cross, np.einsum("snk,sk->sn", e, ref))
+    for i in range(e.shape[1]):
+        red = alpha is not None and alpha[i]
+        ax.plot(steps, dev[:, i], lw=0.6, color="red" if red else _cycle_colour(i))
+    ax.set_xlabel("time step k")
+    ax.set_ylabel(r"angle$(e_i, e_d)$ (rad)")
+    ax.set_ylim(0, math.pi)
+    if consistency is not None:
+        inset = ax.inset_axes((0.5, 0.5, 0.45, 0.4))
+        inset.plot(steps, consistency, color="black", lw=1.0)
+        inset.set_title("Deg(k)", fontsize="small")
+        inset.tick_params(labelsize="x-small")
+        inset.set_ylim(min(0.5, float(np.nanmin(consistency))), 1.0)
+    return ax
+
+
+def trajectories3d(
+    positions: np.ndarray,
+    layers: np.ndarray,
+    *,
+    box: float | None = None,
+    hops: int = 2,
+    view: tuple[float, float] = VIEW_3D,
+    ax: Axes3D | None = None,
+) -> Axes3D:
+    """Each drone's 3D path, coloured by its layer ``layers`` (N,) (e.g. at the last step).
+
+    ``positions`` is (S, N, 3); in the periodic cube (``box``) a path is
+    broken where it wraps around.
+    """
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        ax = plt.figure(figsize=(7, 7)).add_subplot(projection="3d")
+    pos = np.asarray(positions, dtype=float)
+    lay = np.asarray(layers)
+    styles = layer_styles(hops, ("red", "blue", "purple"))
+    for code in sorted(styles, reverse=True):
+        name, colour = styles[code]
+        for n, i in enumerate(np.flatnonzero(lay == code)):
+            path = pos[:, i]
+            if box:  # a jump of over half the box is a wrap: break the line there
+                jump = np.abs(np.diff(path, axis=0)).max(axis=1) > box / 2
+                path = np.insert(path, np.flatnonzero(jump) + 1, np.nan, axis=0)
+            ax.plot(path[:, 0], path[:, 1], path[:, 2], color=colour, lw=0.7,
+                    label=f"{name} ({int((lay == code).sum())})" if n == 0 else None)  # fmt: skip
+    lo, hi = _span3(pos, box)
+    if box:
+        _cube(ax, float(box))
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(float(v) for v in hi - lo))
+    ax.view_init(elev=view[0], azim=view[1])
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(loc="upper left", fontsize="small")
+    return ax
+
+
+def _figure3d(traj: Trajectory, trial: int, i: int, k: int) -> Figure:
+    """:func:`figure` of a 3D alignment recording."""
+    import matplotlib.pyplot as plt
+
+    from flocknav.trajectory import consistency_series
+
+    pos, e = traj.positions(trial), traj.directions(trial)
+    fig = plt.figure(figsize=(19, 7.5))
+    grid = fig.add_gridspec(2, 3, width_ratios=(1.75, 1.0, 1.6), hspace=0.3)
+    _snapshot3d_panels(fig, grid[:, 0], (grid[0, 1], grid[1, 1]), pos[-1], e[-1],
+                       traj.layer[i, k - 1], box=traj.box, arrow=None, hops=traj.hops,
+                       view=VIEW_3D)  # fmt: skip
+    right = fig.add_subplot(grid[:, 2])
+    deviation3d(traj.steps[:k], e, traj.reference_vector(), alpha=traj.layer[i, 0] == 1,
+                consistency=consistency_series(traj, trial), ax=right)  # fmt: skip
+    fig.suptitle(f"step {int(traj.steps[k - 1])}")
     return fig
 
 

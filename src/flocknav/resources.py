@@ -119,12 +119,20 @@ FLIGHT_BYTES_PER_DRONE = 384
 TRIAL_OVERHEAD = 4096
 
 
-def grid_cells(agents: int, box: float, cell_min: float) -> float:
-    """Upper bound on the cells of the kernels' cell list (see ``kernels.grid``)."""
+def grid_cells(agents: int, box: float, cell_min: float, dim: int = 2) -> float:
+    """Upper bound on the cells of the kernels' cell list (see ``kernels.grid``;
+    ``dim`` 3: the cubes of ``kernels.space3d``)."""
+    root = math.sqrt if dim == 2 else math.cbrt
     if box > 0.0:
-        side = min(box / cell_min, math.sqrt(max(64 * agents, 1 << 16)))
-        return float(max(int(side), 1)) ** 2
-    return (math.sqrt(4.0 * agents) + 2.0) ** 2
+        side = min(box / cell_min, root(max(64 * agents, 1 << 16)))
+        return float(max(int(side), 1)) ** dim
+    return (root(4.0 * agents) + 2.0) ** dim
+
+
+# Bytes per drone of one snapshot: kept (x, y, heading: 8 each, layer, flag; in
+# 3D x, y, z and the unit heading ex, ey, ez: 8 each, layer), with a margin,
+# and the kernel's snapshot buffers while a trial runs.
+SNAPSHOT_BYTES = {2: (34.0, 16.0), 3: (57.0, 49.0)}
 
 
 def run_bytes(
@@ -136,15 +144,23 @@ def run_bytes(
     working_per_drone: float,
     cells: float,
     frames: int,
+    dim: int = 2,
 ) -> float:
     """Bytes a batch of trials needs at most.
 
     Every trial keeps ``kept_per_trial`` bytes plus its snapshots (``frames``
-    of ``agents`` drones: positions, heading, layer, flag); each of the
+    of ``agents`` drones: positions, heading, layer, flag; in 3D positions
+    and unit headings (N, 3) and layer, :data:`SNAPSHOT_BYTES`); each of the
     ``min(workers, trials)`` trials in flight also holds the kernel's working
     memory and its snapshot buffers.
+
+    >>> run_bytes(1000, 1, 1, kept_per_trial=0.0, working_per_drone=0.0, cells=0.0,
+    ...           frames=10, dim=3) - run_bytes(1000, 1, 1, kept_per_trial=0.0,
+    ...           working_per_drone=0.0, cells=0.0, frames=10)
+    560000.0
     """
+    kept, buffers = SNAPSHOT_BYTES[dim]
     in_flight = min(workers, trials)
-    snapshot = frames * agents * 34.0  # kept: x, y, heading (8 each), layer, flag
-    working = agents * working_per_drone + cells * 8.0 + frames * agents * 16.0
+    snapshot = frames * agents * kept
+    working = agents * working_per_drone + cells * 8.0 + frames * agents * buffers
     return trials * (TRIAL_OVERHEAD + kept_per_trial + snapshot) + in_flight * working

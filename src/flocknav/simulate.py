@@ -194,7 +194,7 @@ def check_trials_memory(
     needed = run_bytes(
         n, trials, (os.cpu_count() or 1) if workers is None else workers,
         kept_per_trial=48.0 * n + series, working_per_drone=KERNEL_BYTES_PER_DRONE,
-        cells=grid_cells(n, box, cell_min), frames=frames,
+        cells=grid_cells(n, box, cell_min, params.dim), frames=frames, dim=params.dim,
     )  # fmt: skip
     what = f"{trials} trial{'s' if trials > 1 else ''} of {n} drones"
     if frames:

@@ -5,6 +5,10 @@ with what is needed to draw or animate them later without rerunning: the
 parameters, the seed and the whole configuration (as JSON). Trials that
 stopped early are padded with NaN positions and headings and layer 0.
 
+A 3D alignment run (``AlignmentParams.dim == 3``) has the same variables and
+dimensions plus ``z``, ``elevation`` (with ``heading`` the azimuth) and the
+unit heading's components ``ex, ey, ez`` (docs/3d.md, "Outputs").
+
 >>> import flocknav as fn
 >>> trials = fn.run_trials(fn.AlignmentParams(agents=20, box=2.2),
 ...                        fn.RunParams(record_every=5), trials=2, seed=0, workers=1)
@@ -34,6 +38,12 @@ if TYPE_CHECKING:
 
 KINDS = ("align", "navigate", "avoid")
 VARIABLES = ("x", "y", "heading", "layer", "flags")
+# The variables a 3D recording adds: z, the heading's elevation (``heading`` is
+# then its azimuth) and the unit heading's components.
+VARIABLES_3D = ("z", "elevation", "ex", "ey", "ez")
+# How far a 3D file's ex, ey, ez may be from a unit vector, and from the vector
+# of its azimuth and elevation.
+UNIT_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +64,10 @@ class Trajectory:
         config: everything needed to redraw the run, JSON-serialisable:
             ``params`` (the model's parameters) and, for alignment runs,
             ``run``, for flights, ``scenario``.
+        z, elevation, ex, ey, ez: float64 (T, S, N) in 3D, else None: the
+            height, the heading's elevation above the x-y plane (``heading``
+            is its azimuth) and the unit heading
+            ``(cos el cos az, cos el sin az, sin el)``.
     """
 
     kind: str
@@ -68,10 +82,34 @@ class Trajectory:
     seed: int
     config: dict[str, Any]
     following: np.ndarray | None = None
+    z: np.ndarray | None = None
+    elevation: np.ndarray | None = None
+    ex: np.ndarray | None = None
+    ey: np.ndarray | None = None
+    ez: np.ndarray | None = None
 
     @property
     def params(self) -> dict[str, Any]:
         return dict(self.config["params"])
+
+    @property
+    def dim(self) -> int:
+        """3 for a 3D recording (it has ``z``), else 2."""
+        return 2 if self.z is None else 3
+
+    def positions(self, trial: int = 0) -> np.ndarray:
+        """The recorded positions of one trial, (k, N, 2) or (k, N, 3), its padding excluded."""
+        i, k = self._index(trial), self.frames(trial)
+        axes = [self.x, self.y] + ([] if self.z is None else [self.z])
+        return np.stack([a[i, :k] for a in axes], axis=-1)
+
+    def directions(self, trial: int = 0) -> np.ndarray:
+        """The unit headings of one trial, (k, N, 2) (cos, sin) or (k, N, 3) (ex, ey, ez)."""
+        i, k = self._index(trial), self.frames(trial)
+        if self.ex is None or self.ey is None or self.ez is None:
+            theta = self.heading[i, :k]
+            return np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+        return np.stack([self.ex[i, :k], self.ey[i, :k], self.ez[i, :k]], axis=-1)
 
     @property
     def hops(self) -> int:
@@ -120,16 +158,24 @@ class Trajectory:
     ) -> Trajectory:
         longest = max(recordings, key=lambda r: r.steps.size)
         t, s, n = len(recordings), longest.steps.size, longest.headings.shape[1]
-        x = np.full((t, s, n), np.nan)
-        y = np.full((t, s, n), np.nan)
-        heading = np.full((t, s, n), np.nan)
+        three_d = longest.positions.shape[-1] == 3
+        names = ("x", "y", "heading") + (VARIABLES_3D if three_d else ())
+        data = {name: np.full((t, s, n), np.nan) for name in names}
         layer = np.zeros((t, s, n), np.int8)
         flags = np.zeros((t, s, n), np.int8)
         for i, rec in enumerate(recordings):
             k = rec.steps.size
-            x[i, :k] = rec.positions[..., 0]
-            y[i, :k] = rec.positions[..., 1]
-            heading[i, :k] = rec.headings
+            data["x"][i, :k] = rec.positions[..., 0]
+            data["y"][i, :k] = rec.positions[..., 1]
+            if three_d:
+                e = rec.headings
+                data["z"][i, :k] = rec.positions[..., 2]
+                for a, name in enumerate(("ex", "ey", "ez")):
+                    data[name][i, :k] = e[..., a]
+                data["heading"][i, :k] = np.arctan2(e[..., 1], e[..., 0])
+                data["elevation"][i, :k] = np.arctan2(e[..., 2], np.hypot(e[..., 0], e[..., 1]))
+            else:
+                data["heading"][i, :k] = rec.headings
             layer[i, :k] = rec.layers
             if rec.flags is not None:
                 flags[i, :k] = rec.flags
@@ -137,9 +183,6 @@ class Trajectory:
         return cls(
             kind=kind,
             steps=longest.steps.astype(np.int64),
-            x=x,
-            y=y,
-            heading=heading,
             layer=layer,
             flags=flags,
             trials=np.array([r.trial for r in results], dtype=np.int64),
@@ -147,6 +190,7 @@ class Trajectory:
             seed=int(batch.seed),
             config=json.loads(json.dumps(config)),
             following=following,
+            **data,
         )
 
     def to_xarray(self) -> xr.Dataset:
@@ -154,7 +198,10 @@ class Trajectory:
         import xarray as xr
 
         dims = ("trial", "step", "drone")
-        data: dict[str, Any] = {name: (dims, getattr(self, name)) for name in VARIABLES}
+        names: tuple[str, ...] = VARIABLES
+        if self.z is not None:  # 3D: x, y, z, heading, elevation, ex, ey, ez, layer, flags
+            names = ("x", "y", "z", "heading", "elevation", "ex", "ey", "ez", "layer", "flags")
+        data: dict[str, Any] = {name: (dims, getattr(self, name)) for name in names}
         data["last_step"] = (("trial",), self.last_step)
         if self.following is not None:
             data["following"] = (("trial", "drone"), self.following.astype(np.int8))
@@ -195,8 +242,12 @@ class Trajectory:
         and the parameters in it), the sizes (at least one trial, step and
         drone; as many drones as ``agents``) and the values (every trial has
         its snapshots first and NaN padding after, layers 1 to 3, steps
-        increasing). Any problem, in a damaged file or a foreign one, is one
-        ``ValueError`` line naming the file and what is wrong with it.
+        increasing). A 3D recording (config params ``dim`` 3) must also have
+        ``z``, ``elevation``, ``ex``, ``ey``, ``ez``, finite exactly where its
+        snapshots are, unit vectors matching the azimuth ``heading`` and the
+        ``elevation`` (to :data:`UNIT_TOLERANCE`). Any problem, in a damaged
+        file or a foreign one, is one ``ValueError`` line naming the file and
+        what is wrong with it.
         """
         path = Path(path)
         return cls(**_parse(_load(path), repr(str(path))))
@@ -223,21 +274,38 @@ class Trajectory:
         return int(where[0])
 
     def reference(self) -> float | None:
-        """The reference heading of an alignment run (None for VEM)."""
+        """The reference heading of an alignment run (None for VEM); its azimuth in 3D."""
         p = self.params
         if self.kind != "align" or p.get("informed", 0) == 0:
             return None
         return float(p["reference"])
 
+    def reference_vector(self) -> np.ndarray | None:
+        """The demanded unit heading ``e_d`` of a 3D alignment run (None for VEM and in 2D)."""
+        az = self.reference()
+        if az is None or self.dim == 2:
+            return None
+        el = float(self.params.get("elevation", 0.0))
+        return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
 
 def consistency_series(traj: Trajectory, trial: int = 0) -> np.ndarray:
-    """Deg (eq. 22) at each recorded step of one trial, from its headings."""
+    """Deg (eq. 22) at each recorded step of one trial, from its headings.
+
+    In 3D, Deg of docs/3d.md (the mean angle to ``e_d``, or to the normalised
+    mean heading for VEM), as the trial loop computes it.
+    """
     from flocknav.metrics import consistency_degree
+    from flocknav.state import consistency_3d
 
     i = traj._index(trial)
     k = traj.frames(trial)
-    ref = traj.reference()
     alpha = traj.layer[i, :k] == 1
+    if traj.dim == 3:
+        e = traj.directions(trial)
+        vec = traj.reference_vector()
+        return np.array([consistency_3d(e[s], vec, alpha[s]) for s in range(k)])
+    ref = traj.reference()
     return np.array([consistency_degree(traj.heading[i, s], ref, alpha=alpha[s]) for s in range(k)])
 
 
@@ -267,8 +335,8 @@ _JSON: dict[str, tuple[Callable[[Any], bool], str]] = {
     ),
 }
 # Parameter fields newer than the first recordings: a file without them reads
-# with their defaults (the hierarchy of WVEM).
-_NEWER_FIELDS = ("hops", "hop_weights")
+# with their defaults (the hierarchy of WVEM, the plane).
+_NEWER_FIELDS = ("hops", "hop_weights", "dim", "elevation")
 
 
 def _one_line(exc: BaseException) -> str:
@@ -429,16 +497,40 @@ def _parse(ds: xr.Dataset, name: str) -> dict[str, Any]:
             f"{sizes['drone']} drones"
         )
 
+    # 3D: z, elevation and the unit heading ex, ey, ez (files of a 2D run ignore them).
+    three_d = getattr(params, "dim", 2) == 3
+    if three_d:
+        absent = [v for v in VARIABLES_3D if v not in ds.data_vars]
+        if absent:
+            raise damaged(
+                f"a 3D recording (config params dim 3) has no {', '.join(absent)}; it needs "
+                f"{', '.join(VARIABLES_3D)} beside x, y and heading"
+            )
+        for var in VARIABLES_3D:
+            da = ds[var]
+            if da.dims != DIMS:
+                got = ", ".join(str(d) for d in da.dims)
+                raise damaged(f"variable {var} has dimensions ({got}), must be ({', '.join(DIMS)})")
+            if da.dtype.kind != "f":
+                raise damaged(f"variable {var} has dtype {da.dtype}, must be floating point")
+            arrays[var] = np.asarray(da.values)
+
     # Values: snapshots first, then NaN padding; layers, flags, last steps.
-    x, y, heading = (arrays[v].astype(np.float64) for v in ("x", "y", "heading"))
-    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(heading)
-    padding = np.isnan(x) & np.isnan(y) & np.isnan(heading)
+    names = ("x", "y", "z", "heading", "elevation", "ex", "ey", "ez") if three_d else (
+        "x", "y", "heading")  # fmt: skip
+    floats = {v: arrays[v].astype(np.float64) for v in names}
+    x, y, heading = floats["x"], floats["y"], floats["heading"]
+    finite = np.logical_and.reduce([np.isfinite(a) for a in floats.values()])
+    padding = np.logical_and.reduce([np.isnan(a) for a in floats.values()])
     if not (finite | padding).all():
         t, s, d = np.argwhere(~(finite | padding))[0]
+        listed = f"{', '.join(names[:-1])} and {names[-1]}"
         raise damaged(
-            f"x, y and heading of drone {d} at trial {trials[t]} step {steps[s]} must be all "
+            f"{listed} of drone {d} at trial {trials[t]} step {steps[s]} must be all "
             "finite (a snapshot) or all NaN (padding)"
         )
+    if three_d:
+        _check_unit(floats, trials, steps, damaged)
     shot = np.all(finite, axis=2)
     if not (shot | padding.all(axis=2)).all():
         t, s = np.argwhere(~(shot | padding.all(axis=2)))[0]
@@ -509,7 +601,44 @@ def _parse(ds: xr.Dataset, name: str) -> dict[str, Any]:
         "seed": int(seed),
         "config": config,
         "following": following,
+        **{v: floats[v] for v in VARIABLES_3D if three_d},
     }
+
+
+def _check_unit(
+    floats: dict[str, np.ndarray],
+    trials: np.ndarray,
+    steps: np.ndarray,
+    damaged: Callable[[str], ValueError],
+) -> None:
+    """Refuse a 3D file whose ex, ey, ez are not unit vectors, or not those of its angles."""
+    shot = np.isfinite(floats["x"])
+    e = np.stack([floats[v] for v in ("ex", "ey", "ez")], axis=-1)
+    norm = np.linalg.norm(e, axis=-1)
+    off = np.where(shot, np.abs(norm - 1.0), 0.0) > UNIT_TOLERANCE
+    if off.any():
+        t, s, d = np.argwhere(off)[0]
+        raise damaged(
+            f"ex, ey, ez of drone {d} at trial {trials[t]} step {steps[s]} have length "
+            f"{norm[t, s, d]:.9g}, must be a unit vector (within {UNIT_TOLERANCE:g})"
+        )
+    el, az = floats["elevation"], floats["heading"]
+    steep = np.where(shot, np.abs(el), 0.0) > np.pi / 2 + 1e-12
+    if steep.any():
+        t, s, d = np.argwhere(steep)[0]
+        raise damaged(
+            f"variable elevation: got {_show(el[t, s, d])} for drone {d} at trial {trials[t]} "
+            f"step {steps[s]}, must be from -pi/2 to pi/2"
+        )
+    angles = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
+    apart = np.where(shot, np.abs(angles - e).max(axis=-1, initial=0.0), 0.0)
+    if (apart > UNIT_TOLERANCE).any():
+        t, s, d = np.argwhere(apart > UNIT_TOLERANCE)[0]
+        raise damaged(
+            f"heading and elevation of drone {d} at trial {trials[t]} step {steps[s]} do not "
+            "match its ex, ey, ez (must be its azimuth and elevation: e = (cos el cos az, "
+            "cos el sin az, sin el))"
+        )
 
 
 def _check_keys(

@@ -91,21 +91,24 @@ def picks(snapshots: int, every: int, max_frames: int | None) -> range:
 def load(source: Trajectory | str | Path) -> tuple[Trajectory, np.ndarray | None, Any]:
     """The trajectory, and its ``z`` and 3D headings where the recording has them.
 
-    A path is read with :meth:`Trajectory.read` (every check of a 2D file),
-    then its optional ``z`` and ``elevation`` variables (docs/viewer.md,
-    "3D recordings"). A Trajectory object is taken as it is (its ``z`` and
-    ``elevation`` attributes, once it has them).
+    A path is read with :meth:`Trajectory.read` (every check, those of a 3D
+    recording included); a file of a 2D run may still carry its own ``z``
+    and ``elevation`` variables (docs/viewer.md, "3D recordings"), read and
+    checked here. A Trajectory object is taken as it is (its ``z`` and
+    ``elevation``: those of a 3D run).
     """
     from flocknav.trajectory import Trajectory
 
     if isinstance(source, Trajectory):
-        return source, getattr(source, "z", None), getattr(source, "elevation", None)
+        return source, source.z, source.elevation
     if not isinstance(source, str | Path):
         raise ValueError(
             f"trajectory: got {type(source).__name__}, must be a Trajectory or a .nc path"
         )
     path = Path(source)
     traj = Trajectory.read(path)
+    if traj.dim == 3:
+        return traj, traj.z, traj.elevation
     z, elevation = _read_3d(path, traj)
     return traj, z, elevation
 
@@ -157,15 +160,23 @@ def build(
     theta = traj.heading[i, idx]
     layer = traj.layer[i, idx].astype(np.uint8)
     coords = [traj.x[i, idx], traj.y[i, idx]]
+    native = traj.dim == 3 and z is traj.z  # a 3D run: its unit headings and its 3D Deg
     if z is None:
         directions = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+    elif native:
+        coords.append(z[i, idx])
+        directions = traj.directions(trial)[idx]
     else:
         coords.append(z[i, idx])
         lift = np.zeros_like(theta) if elevation is None else elevation[i, idx]
         directions = np.stack(
             [np.cos(lift) * np.cos(theta), np.cos(lift) * np.sin(theta), np.sin(lift)], axis=-1
         )
-    deg, phi = order_series(theta, directions, layer == 1, traj.reference(), three_d=z is not None)
+    if native:
+        deg, phi = order_series_3d(directions, layer == 1, traj.reference_vector())
+    else:
+        deg, phi = order_series(theta, directions, layer == 1, traj.reference(),
+                                three_d=z is not None)  # fmt: skip
     meta = {
         "model": _model(traj),
         "agents": int(traj.x.shape[2]),
@@ -210,9 +221,10 @@ def order_series(
 
     2D: :func:`flocknav.metrics.consistency_degree` against ``reference``
     (None: the circular mean), alpha drones excluded, and
-    :func:`flocknav.metrics.polarisation`. 3D (provisional, until the model
-    has a 3D Deg): phi = |mean unit heading|, Deg = 1 - mean angle to the
-    mean heading / pi over the non-alpha drones.
+    :func:`flocknav.metrics.polarisation`. 3D headings of a 2D run's file
+    (its own ``z`` and ``elevation``): phi = |mean unit heading|, Deg = 1 -
+    mean angle to the mean heading / pi over the non-alpha drones (a 3D
+    run's frames use :func:`order_series_3d`).
     """
     from flocknav.metrics import consistency_degree, polarisation
 
@@ -235,3 +247,21 @@ def order_series(
         cos = np.clip(u[free] @ (mean / norm), -1.0, 1.0)
         deg[k] = 1.0 - float(np.arccos(cos).mean()) / math.pi
     return deg, phi
+
+
+def order_series_3d(
+    directions: np.ndarray, alpha: np.ndarray, reference: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Deg(k) and phi(k) of each frame of a 3D run, as its trial loop computes them.
+
+    :func:`flocknav.state.consistency_3d` against the demanded heading
+    ``reference`` (None: the normalised mean heading, VEM), alpha drones
+    excluded, and :func:`flocknav.state.polarisation_3d` (docs/3d.md).
+    """
+    from flocknav.state import consistency_3d, polarisation_3d
+
+    deg = np.array(
+        [consistency_3d(u, reference, a) for u, a in zip(directions, alpha, strict=True)]
+    )
+    phi = np.array([polarisation_3d(u) for u in directions])
+    return deg.reshape(-1), phi.reshape(-1)

@@ -104,12 +104,15 @@ def check_output(out: str | Path, name: str = "output") -> Path:
     return path
 
 
-def check_run_page(frames: int, drones: int, every_option: str, max_size: float = 100.0) -> None:
+def check_run_page(
+    frames: int, drones: int, every_option: str, max_size: float = 100.0, dims: int = 2
+) -> None:
     """Refuse, before a run, a ``--view`` page whose largest possible size is over ``max_size``.
 
-    ``frames`` is the most snapshots trial 0 can record (max_steps // record_every + 1).
+    ``frames`` is the most snapshots trial 0 can record (max_steps // record_every + 1);
+    ``dims`` 3 for a 3D run.
     """
-    size = page_size(frames, drones, 2, len(b"".join(_shell(""))) + 4096)
+    size = page_size(frames, drones, dims, len(b"".join(_shell(""))) + 4096)
     if size > max_size * MEGABYTE:
         raise ValueError(
             f"view: the page of trial 0 could be up to {size / MEGABYTE:.3g} MB ({frames} "
@@ -228,12 +231,15 @@ def _encode(array: np.ndarray) -> str:
 
 
 def bounds(frames: Frames) -> tuple[np.ndarray, np.ndarray]:
-    """Per axis, the range positions are quantised over: [0, L] in the box, else min to max."""
+    """Per axis, the range positions are quantised over: [0, L] in the box (z too, in 3D,
+    widened to the drones' range if it leaves it), else min to max."""
     pos = frames.positions
     lo = pos.min(axis=(0, 1)).astype(np.float64)
     hi = pos.max(axis=(0, 1)).astype(np.float64)
     if frames.box is not None:
         lo[:2], hi[:2] = 0.0, frames.box
+        if frames.dims == 3:  # the cube [0, L]^3 (a z outside it widens the range)
+            lo[2], hi[2] = min(lo[2], 0.0), max(hi[2], frames.box)
     same = hi - lo <= 1e-12 * np.maximum(1.0, np.abs(lo))
     hi[same] = lo[same] + 1.0
     return lo, hi

@@ -229,8 +229,9 @@
     return counts;
   }
 
-  function periodicJump(x0, y0, x1, y1) {
-    return box && (Math.abs(x1 - x0) > box / 2 || Math.abs(y1 - y0) > box / 2);
+  function periodicJump(x0, y0, x1, y1, z0, z1) {
+    return box && (Math.abs(x1 - x0) > box / 2 || Math.abs(y1 - y0) > box / 2 ||
+                   Math.abs((z1 || 0) - (z0 || 0)) > box / 2);
   }
 
   function drawTrails(f) {
@@ -252,14 +253,14 @@
     ctx.globalAlpha = 1;
   }
   function trail(i, start, f) {
-    let px = wx(start, i), py = wy(start, i), p = project(px, py, wz(start, i));
+    let px = wx(start, i), py = wy(start, i), pz = wz(start, i), p = project(px, py, pz);
     ctx.moveTo(p[0], p[1]);
     for (let g = start + 1; g <= f; g++) {
-      const x = wx(g, i), y = wy(g, i);
-      p = project(x, y, wz(g, i));
-      if (periodicJump(px, py, x, y)) ctx.moveTo(p[0], p[1]);
+      const x = wx(g, i), y = wy(g, i), z = wz(g, i);
+      p = project(x, y, z);
+      if (periodicJump(px, py, x, y, pz, z)) ctx.moveTo(p[0], p[1]);
       else ctx.lineTo(p[0], p[1]);
-      px = x; py = y;
+      px = x; py = y; pz = z;
     }
   }
 
