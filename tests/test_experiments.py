@@ -47,6 +47,7 @@ def test_every_module_registers_its_experiments():
         "robustness",
         "3d-table1",
         "3d-radius",
+        "3d-avoid",
     ]
 
 

@@ -681,8 +681,9 @@ def _flight_header(command: str, params: Any, batch: dict[str, Any]) -> list[str
     if failures:
         changed.append("failures " + ",".join(f"{d}:{k}" for d, k in failures))
     return [
-        f"flocknav {command}: N = {params.agents}  v0 = {params.speed:g}  r = {params.radius:g}  "
-        f"eta = {params.noise:g}  {weights_text(params)}  "
+        f"flocknav {command}: {'3D  ' if params.dim == 3 else ''}N = {params.agents}  "
+        f"v0 = {params.speed:g}  r = {params.radius:g}  eta = {params.noise:g}  "
+        f"{weights_text(params)}  "
         f"regulation {'on' if params.regulation else 'off'}",
         *([f"  conditions       {'  '.join(changed)}  (docs/realworld.md)"] if changed else []),
         f"  trials           {batch['trials']} (seed {batch['seed']}, {batch['workers']} worker"
@@ -722,11 +723,13 @@ navigate = app.command("navigate")(_command("navigate", _navigate))
 
 def _navigate_report(params: Any, batch: dict[str, Any], s: dict[str, Any]) -> list[str]:
     path = batch["scenario"].path
-    x0, y0 = path.points[0]
+    x0, y0 = path.points[0][:2]
     w = path.points[1][0] - x0
     h = path.points[2][1] - y0
+    start = ", ".join(f"{c:g}" for c in path.points[0])
+    height = f" at altitude {path.points[0][2]:g}" if len(path.points[0]) == 3 else ""
     return [
-        f"  path             rectangle {w:g} x {h:g} from ({x0:g}, {y0:g}), "
+        f"  path             rectangle {w:g} x {h:g}{height} from ({start}), "
         f"{batch['scenario'].laps} lap(s)",
         _followers_line(params, s),
     ]
@@ -759,9 +762,16 @@ avoid = app.command("avoid")(_command("avoid", _avoid))
 def _avoid_report(params: Any, batch: dict[str, Any], s: dict[str, Any]) -> list[str]:
     scenario = batch["scenario"]
     w = scenario.obstacles[0]
+    heading = (
+        "along the surface"
+        if w.heading is None
+        else f"({', '.join(f'{c + 0.0:.4f}' for c in w.heading)})"
+        if isinstance(w.heading, tuple)
+        else f"{w.heading:.4f}"
+    )
     return [
         f"  obstacle         wall x = {w.point[0]:g} (detected within {w.detection:g}, "
-        f"avoidance heading {w.heading:.4f})",
+        f"avoidance heading {heading})",
         f"  Dis (eq. 24)     {s['dis_mean']:.4f}  mean distance to the wall over the last "
         f"{scenario.t_dis} steps, averaged over trials",
         f"  closest approach {s['closest_approach_min']:.4f}  (min over drones, steps and trials;"
@@ -903,7 +913,8 @@ def reproduce(
     names: Annotated[
         list[str] | None,
         typer.Argument(
-            help="table1, fig3 ... fig10, vicsek1995, chate2004, hierarchy, robustness, or all",
+            help="table1, fig3 ... fig10, vicsek1995, chate2004, hierarchy, robustness, 3d-table1, "
+            "3d-radius, 3d-avoid, or all",
             show_default=False,
         ),
     ] = None,

@@ -27,6 +27,7 @@ from flocknav.params import (
     BOUNDARIES,
     RunParams,
     check_choice,
+    check_dim,
     check_hops,
     check_int,
     check_length,
@@ -36,14 +37,34 @@ from flocknav.params import (
     columns,
     layer_weights,
 )
-from flocknav.scenarios.obstacles import Disc, HalfPlane, Obstacle, Segment, encode, wall
-from flocknav.scenarios.paths import ConstantHeading, Path, Waypoints, rectangle
+from flocknav.scenarios.obstacles import (
+    Cylinder,
+    Disc,
+    HalfPlane,
+    HalfSpace,
+    Obstacle,
+    Obstacle3,
+    Segment,
+    Sphere,
+    encode,
+    encode3,
+    wall,
+    wall3d,
+)
+from flocknav.scenarios.paths import ConstantHeading, Path, Waypoints, rectangle, rectangle3d
 from flocknav.simulate import Recording, map_trials, trial_seed
 from flocknav.space import Box
 from flocknav.state import check_given, wrap_angle
 
 if TYPE_CHECKING:
     import pandas as pd
+
+
+# The real-world conditions (docs/realworld.md) and their values when off: 2D flights only.
+_CONDITION_OFF: dict[str, Any] = {"a_max": math.inf, "omega_max": math.pi, "hazard": 0.0,
+                                  "p_loss": 0.0, "delay": 0, "max_neighbours": None,
+                                  "sigma_pos": 0.0, "sigma_heading": 0.0}  # fmt: skip
+_CONDITIONS_2D = tuple(_CONDITION_OFF)
 
 
 @dataclass(frozen=True)
@@ -82,6 +103,11 @@ class FlockingParams:
         sigma_pos, sigma_heading: sensing noise of every received message:
             a Gaussian error of this standard deviation on each coordinate
             of the position, and a Gaussian turn (radians) of the heading.
+        dim: 2 (the plane) or 3 (3D flights, docs/3d.md: open space or the
+            periodic cube; headings are unit vectors, the noise is uniform on
+            the spherical cap of angular radius eta/2). The real-world
+            conditions (a_max ... sigma_heading) are not yet available with
+            dim 3.
     """
 
     agents: int = 15
@@ -113,8 +139,11 @@ class FlockingParams:
     max_neighbours: int | None = None
     sigma_pos: float = 0.0
     sigma_heading: float = 0.0
+    dim: int = 2
 
     def __post_init__(self) -> None:
+        check_dim(self.dim)
+        object.__setattr__(self, "dim", int(self.dim))
         check_int("agents", self.agents, minimum=1)
         check_int("informed", self.informed, minimum=0)
         if self.informed > self.agents:
@@ -160,6 +189,14 @@ class FlockingParams:
         object.__setattr__(self, "delay", int(self.delay))
         check_real("sigma_pos", self.sigma_pos, ge=0.0)
         check_real("sigma_heading", self.sigma_heading, ge=0.0)
+        if self.dim == 3:
+            for name in _CONDITIONS_2D:
+                value = getattr(self, name)
+                if value != _CONDITION_OFF[name]:
+                    raise ValueError(
+                        f"{name}: got {value!r}, real-world conditions are not supported with "
+                        f"dim 3 yet (leave it at {_CONDITION_OFF[name]!r})"
+                    )
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type == "float" or (f.type == "float | None" and value is not None):
@@ -200,13 +237,21 @@ class FlockingParams:
 class Scenario:
     """What the flock flies: path, obstacles, start and length (docs/model.md section 8.3).
 
+    A scenario is 2D or 3D (:attr:`dim`: the coordinates of
+    ``informed_start``); its path and obstacles must be of the same
+    dimension (docs/3d.md, "3D flights").
+
     Attributes:
         path: what the informed drones follow.
-        obstacles: any number of obstacles.
-        informed_start: where the informed drones start.
-        start_region: ``(x0, y0, x1, y1)``: the others start uniform in it.
+        obstacles: any number of obstacles (2D: HalfPlane, Disc, Segment;
+            3D: HalfSpace, Sphere, Cylinder).
+        informed_start: where the informed drones start: ``(x, y)``, or
+            ``(x, y, z)`` in 3D.
+        start_region: ``(x0, y0, x1, y1)`` (3D: ``(x0, y0, z0, x1, y1,
+            z1)``): the others start uniform in it.
         start_heading: every drone's initial heading, or None for uniform on
-            [0, 2 pi).
+            [0, 2 pi) (3D: the azimuth of a heading in the x-y plane; None:
+            uniform on the sphere).
         max_steps: at most this many steps.
         laps: stop after this many laps of a closed path (at the end of an
             open one when > 0); 0 flies ``max_steps`` steps.
@@ -220,9 +265,9 @@ class Scenario:
     """
 
     path: Path = field(default_factory=rectangle)
-    obstacles: tuple[Obstacle, ...] = ()
-    informed_start: tuple[float, float] = (0.9585, 0.9585)
-    start_region: tuple[float, float, float, float] = (0.0, 0.0, 1.917, 1.917)
+    obstacles: tuple[Any, ...] = ()  # (Obstacle in 2D, Obstacle3 in 3D)
+    informed_start: tuple[float, ...] = (0.9585, 0.9585)
+    start_region: tuple[float, ...] = (0.0, 0.0, 1.917, 1.917)
     start_heading: float | None = None
     max_steps: int = 5000
     laps: int = 1
@@ -234,21 +279,38 @@ class Scenario:
     def __post_init__(self) -> None:
         if not isinstance(self.path, ConstantHeading | Waypoints):
             raise ValueError(f"path: got {self.path!r}, must be ConstantHeading or Waypoints")
-        obstacles = tuple(self.obstacles)
-        for o in obstacles:
-            if not isinstance(o, HalfPlane | Disc | Segment):
-                raise ValueError(f"obstacles: got {o!r}, must be HalfPlane, Disc or Segment")
-        object.__setattr__(self, "obstacles", obstacles)
-        sx, sy = (float(c) for c in self.informed_start)
-        for name, c in (("informed_start", sx), ("informed_start", sy)):
-            check_real(name, c)
-        object.__setattr__(self, "informed_start", (sx, sy))
-        region = tuple(float(c) for c in self.start_region)
-        if len(region) != 4 or not all(math.isfinite(c) for c in region):
-            raise ValueError(f"start_region: got {self.start_region}, must be 4 finite numbers")
-        if not (region[2] > region[0] and region[3] > region[1]):
+        try:
+            start = tuple(float(c) for c in self.informed_start)
+        except (TypeError, ValueError):
             raise ValueError(
-                f"start_region: got {region}, must be (x0, y0, x1, y1), x1 > x0, y1 > y0"
+                f"informed_start: got {self.informed_start!r}, must be (x, y) or (x, y, z)"
+            ) from None
+        if len(start) not in (2, 3):
+            raise ValueError(
+                f"informed_start: got {self.informed_start!r}, must be (x, y) or (x, y, z)"
+            )
+        for c in start:
+            check_real("informed_start", c)
+        object.__setattr__(self, "informed_start", start)
+        dim = len(start)
+        _check_scenario_dim(self.path, self.obstacles, dim)
+        obstacles = tuple(self.obstacles)
+        object.__setattr__(self, "obstacles", obstacles)
+        region = tuple(float(c) for c in self.start_region)
+        if len(region) != 2 * dim or not all(math.isfinite(c) for c in region):
+            shape = "(x0, y0, x1, y1)" if dim == 2 else "(x0, y0, z0, x1, y1, z1)"
+            raise ValueError(
+                f"start_region: got {self.start_region}, must be {2 * dim} finite numbers "
+                f"{shape} in {dim}D"
+            )
+        if not all(region[dim + a] > region[a] for a in range(dim)):
+            if dim == 2:
+                raise ValueError(
+                    f"start_region: got {region}, must be (x0, y0, x1, y1), x1 > x0, y1 > y0"
+                )
+            raise ValueError(
+                f"start_region: got {region}, must be (x0, y0, z0, x1, y1, z1), x1 > x0, "
+                "y1 > y0, z1 > z0"
             )
         object.__setattr__(self, "start_region", region)
         if self.start_heading is not None:
@@ -269,12 +331,42 @@ class Scenario:
             if float(o.distance(np.array([self.informed_start]))[0]) < 0:
                 raise ValueError(f"informed_start: {self.informed_start} is inside obstacles[{k}]")
 
+    @property
+    def dim(self) -> int:
+        """2 or 3: the coordinates of ``informed_start`` (and of the path and obstacles)."""
+        return len(self.informed_start)
+
     def run(self, record_every: int = 0) -> RunParams:
         """The scenario's own run control: ``max_steps`` steps, no consistency stop.
 
         (The flight also stops at the end of its path: ``laps``.)
         """
         return RunParams(threshold=None, max_steps=self.max_steps, record_every=record_every)
+
+
+_OBSTACLE_KINDS = {2: (HalfPlane, Disc, Segment), 3: (HalfSpace, Sphere, Cylinder)}
+
+
+def _check_scenario_dim(path: Path, obstacles: Any, dim: int) -> None:
+    """Refuse a path or obstacle of the other dimension than the scenario's, in one line."""
+    where = f"the scenario is {dim}D (informed_start has {dim} coordinates)"
+    if isinstance(path, Waypoints) and path.dim != dim:
+        raise ValueError(f"path: got {path.dim}D waypoints, must be {dim}D: {where}")
+    if isinstance(path, ConstantHeading) and dim == 2 and path.elevation != 0.0:
+        raise ValueError(f"path.elevation: got {path.elevation!r}, must be 0 in 2D: {where}")
+    try:
+        items = tuple(obstacles)
+    except TypeError:
+        raise ValueError(f"obstacles: got {obstacles!r}, must be a sequence of obstacles") from None
+    names = {2: "HalfPlane, Disc or Segment", 3: "HalfSpace, Sphere or Cylinder"}
+    for k, o in enumerate(items):
+        if isinstance(o, _OBSTACLE_KINDS[5 - dim]):
+            raise ValueError(
+                f"obstacles[{k}]: got a {type(o).__name__}, a {5 - dim}D obstacle, must be "
+                f"{dim}D ({names[dim]}): {where}"
+            )
+        if not isinstance(o, _OBSTACLE_KINDS[dim]):
+            raise ValueError(f"obstacles: got {o!r}, must be {names[dim]}")
 
 
 def parse_failures(text: str) -> tuple[tuple[int, int], ...]:
@@ -355,7 +447,20 @@ def fail_informed(
     return (*scenario.failures, *((d, step) for d in range(params.informed)))
 
 
-def _region_overlaps(region: tuple[float, ...], o: Obstacle) -> bool:
+def _region_overlaps(region: tuple[float, ...], o: Obstacle | Obstacle3) -> bool:
+    if len(region) == 6:
+        lo = np.array(region[:3])
+        hi = np.array(region[3:])
+        if isinstance(o, HalfSpace):
+            corners = np.array([[(lo, hi)[b >> a & 1][a] for a in range(3)] for b in range(8)])
+            return bool((o.distance(corners) < 0).any())
+        if isinstance(o, Sphere):
+            near = np.clip(np.array(o.center), lo, hi)
+            return float(np.linalg.norm(near - np.array(o.center))) < o.radius
+        assert isinstance(o, Cylinder)
+        cx = min(max(o.center_xy[0], lo[0]), hi[0])
+        cy = min(max(o.center_xy[1], lo[1]), hi[1])
+        return math.hypot(cx - o.center_xy[0], cy - o.center_xy[1]) < o.radius
     x0, y0, x1, y1 = region
     corners = np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
     if isinstance(o, HalfPlane):
@@ -365,6 +470,7 @@ def _region_overlaps(region: tuple[float, ...], o: Obstacle) -> bool:
         cy = min(max(o.center[1], y0), y1)
         return math.hypot(cx - o.center[0], cy - o.center[1]) < o.radius
     # A segment overlaps the rectangle when an end is inside or it crosses an edge.
+    assert isinstance(o, Segment)
     ends = np.array([o.a, o.b])
     inside = (ends[:, 0] > x0) & (ends[:, 0] < x1) & (ends[:, 1] > y0) & (ends[:, 1] < y1)
     if inside.any():
@@ -376,13 +482,49 @@ def _region_overlaps(region: tuple[float, ...], o: Obstacle) -> bool:
     return any(crosses(2, g, p[0], p[1], q[0], q[1]) for p, q in edges)
 
 
-def navigation_scenario() -> Scenario:
-    """Figure 9: one lap of the 20 x 10 rectangle, uniform start headings."""
+# 3D flights start in a cube of this side (15 drones at about rho3 = 3.0766).
+START_SIDE_3D = 1.7
+ALTITUDE = 5.0
+
+
+def navigation_scenario(dim: int = 2, altitude: float = ALTITUDE) -> Scenario:
+    """Figure 9: one lap of the 20 x 10 rectangle, uniform start headings.
+
+    ``dim = 3``: the same lap at height ``altitude`` (:func:`rectangle3d`), the flock
+    starting in a cube of side 1.7 centred on the informed drone's start,
+    headings uniform on the sphere.
+    """
+    check_dim(dim)
+    if dim == 3:
+        path = rectangle3d(altitude=altitude)
+        start = path.points[0]
+        h = START_SIDE_3D / 2
+        region = (*(c - h for c in start), *(c + h for c in start))
+        return Scenario(path=path, informed_start=start, start_region=region)
     return Scenario()
 
 
-def avoidance_scenario() -> Scenario:
-    """Figure 10: the wall x = 13, informed drone flying east, 300 steps."""
+def avoidance_scenario(dim: int = 2, altitude: float = ALTITUDE) -> Scenario:
+    """Figure 10: the wall x = 13, informed drone flying east, 300 steps.
+
+    ``dim = 3``: the wall as a vertical half-space (:func:`wall3d`, fixed
+    avoidance heading +y), the flock flying east at height ``altitude`` from a
+    cube of side 1.7 (x, y from 0; z around the altitude), the informed drone
+    at its corner.
+    """
+    check_dim(dim)
+    check_real("altitude", altitude)
+    if dim == 3:
+        h = START_SIDE_3D / 2
+        return Scenario(
+            path=ConstantHeading(0.0),
+            obstacles=(wall3d(13.0, detection=1.0, heading=(0.0, 1.0, 0.0)),),
+            informed_start=(0.0959, 0.0959, altitude),
+            start_region=(0.0, 0.0, altitude - h, START_SIDE_3D, START_SIDE_3D, altitude + h),
+            start_heading=0.0,
+            max_steps=300,
+            laps=0,
+        )
     return Scenario(
         path=ConstantHeading(0.0),
         obstacles=(wall(13.0, detection=1.0, heading=math.pi / 2),),
@@ -446,7 +588,8 @@ class FlightState:
 
     Attributes:
         positions: float64 (N, 2); headings: float64 (N,), the direction of
-            each drone's velocity.
+            each drone's velocity. In 3D: positions (N, 3) and headings
+            (N, 3), unit vectors.
         target, arrivals: int64 (N,), each informed drone's current waypoint
             and how many waypoints it has reached (zeros at the start).
         velocities: float64 (N, 2), each drone's velocity at this step, which
@@ -464,7 +607,14 @@ class FlightState:
 
     def __post_init__(self) -> None:
         n = self.headings.shape[0]
-        shapes = [("positions", (n, 2)), ("target", (n,)), ("arrivals", (n,))]
+        three = np.ndim(self.headings) == 2
+        if three and np.shape(self.headings) != (n, 3):
+            raise ValueError(
+                f"headings: got shape {np.shape(self.headings)}, must be (N,) angles or (N, 3) "
+                "unit vectors"
+            )
+        d = 3 if three else 2
+        shapes = [("positions", (n, d)), ("target", (n,)), ("arrivals", (n,))]
         shapes += [(name, want) for name, want in (("velocities", (n, 2)), ("failed", (n,)))
                    if getattr(self, name) is not None]  # fmt: skip
         for name, want in shapes:
@@ -477,6 +627,13 @@ class FlightState:
             if not np.isfinite(values).all():
                 raise ValueError(f"{name}: got a NaN or infinite value, must be finite")
             object.__setattr__(self, name, values.copy())
+        if three and n:
+            norms = np.linalg.norm(self.headings, axis=1)
+            if float(np.abs(norms - 1.0).max()) > 1e-9:
+                raise ValueError(
+                    f"headings: got vectors of length {float(norms.max()):g} or other than 1, "
+                    "must be unit vectors"
+                )
         for name in ("target", "arrivals"):
             values = np.asarray(getattr(self, name))
             if values.dtype.kind not in "iu" or (values < 0).any():
@@ -494,6 +651,11 @@ class FlightState:
     @property
     def agents(self) -> int:
         return int(self.headings.shape[0])
+
+    @property
+    def dim(self) -> int:
+        """2, or 3 for a 3D flight's state (headings as unit vectors)."""
+        return 3 if self.headings.ndim == 2 else 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -515,7 +677,8 @@ class FlightResult:
         min_distance: the smallest distance between two live drones over the
             run (pairs within max(r, r_align, r_att, safety); inf if none came
             closer).
-        positions, headings: the final state, (N, 2) and (N,).
+        positions, headings: the final state, (N, 2) and (N,); in 3D (N, 3)
+            and (N, 3), unit vectors.
         series: per-step measurements; recording: snapshots when asked for.
         final: the final state with the path bookkeeping, to fly on from.
         failed: drones failed by the end (docs/realworld.md).
@@ -589,6 +752,8 @@ def initial_flock(
     informed drones are then put at ``informed_start``.
     """
     n = params.agents
+    if scenario.dim == 3:
+        return _initial_flock3(params, scenario, rng)
     x0, y0, x1, y1 = scenario.start_region
     pos = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
     if scenario.start_heading is None:
@@ -597,6 +762,27 @@ def initial_flock(
         theta = np.full(n, float(wrap_angle(np.array(scenario.start_heading))))
     pos[: params.informed] = scenario.informed_start
     return pos, theta
+
+
+def _initial_flock3(
+    params: FlockingParams, scenario: Scenario, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`initial_flock` in 3D: x, then y, then z of every drone uniform in the start
+    region; then (unless ``start_heading``, an azimuth in the x-y plane) every heading's
+    cos(polar) uniform on [-1, 1], then every azimuth uniform on [0, 2 pi)."""
+    from flocknav.state import unit_vectors
+
+    n = params.agents
+    r = scenario.start_region
+    pos = np.column_stack([rng.uniform(r[a], r[3 + a], n) for a in range(3)])
+    if scenario.start_heading is None:
+        cos_polar = rng.uniform(-1.0, 1.0, n)
+        headings = unit_vectors(cos_polar, rng.uniform(0.0, 2 * math.pi, n))
+    else:
+        h = float(scenario.start_heading)
+        headings = np.tile([math.cos(h), math.sin(h), 0.0], (n, 1))
+    pos[: params.informed] = scenario.informed_start
+    return pos, headings
 
 
 def _component(
@@ -660,9 +846,10 @@ def run_flight(
     many steps at most, whether to stop once the headings are consistent,
     and what to record; ``record_every`` alone records the scenario's run.
     """
-    scenario = navigation_scenario() if scenario is None else scenario
+    scenario = navigation_scenario(params.dim) if scenario is None else scenario
     check_int("seed", seed, minimum=0)
     check_int("trial", trial, minimum=0)
+    check_flight_dim(params, scenario)
     run = flight_run(scenario, run, record_every)
     check_flights_memory(params, scenario, 1, 1, run)
     rng = np.random.default_rng(trial_seed(seed, trial))
@@ -672,7 +859,7 @@ def run_flight(
         check_flight_state(params, state)
     n = params.agents
     knows = np.arange(n) < params.informed
-    flown = fly(params, scenario, state, rng, run)
+    flown = (fly3 if params.dim == 3 else fly)(params, scenario, state, rng, run)
     final, last, deg, phi, counts, waypoint, track, mean_distance, closest, totals, snaps = flown[
         :11
     ]
@@ -681,7 +868,9 @@ def run_flight(
     end = last + 1
     fail_step = extra["fail_step"]
     live = None if final.failed is None else ~final.failed
-    if live is None:  # (the plain flight's call, as benchmarks/bench_engine.py replaces it)
+    if params.dim == 3:
+        following = extra["following"]
+    elif live is None:  # (the plain flight's call, as benchmarks/bench_engine.py replaces it)
         following = _component(final.positions, params.radius, params.box, knows)
     else:
         following = _component(final.positions, params.radius, params.box, knows, live)
@@ -752,6 +941,34 @@ def start_state(
 def check_flight_state(params: FlockingParams, state: FlightState) -> None:
     """Refuse a given state that does not fit ``params``."""
     check_given(FlightState, params, state)
+    if state.dim != params.dim:
+        raise ValueError(
+            f"state: got a {state.dim}D state, must be {params.dim}D like params (dim {params.dim})"
+        )
+    if params.dim == 3 and (state.velocities is not None or state.failed is not None):
+        raise ValueError(
+            "state: velocities and failed drones are not supported with dim 3 yet (leave them None)"
+        )
+
+
+def check_flight_dim(params: FlockingParams, scenario: Scenario) -> None:
+    """Refuse a scenario of the other dimension than ``params``, or 3D with conditions on."""
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario: got {scenario!r}, must be a Scenario")
+    if scenario.dim != params.dim:
+        raise ValueError(
+            f"scenario: got a {scenario.dim}D scenario (informed_start {scenario.informed_start}),"
+            f" must be {params.dim}D like params (dim {params.dim})"
+        )
+    if params.dim == 3:
+        if scenario.failures:
+            raise ValueError(
+                f"failures: got {scenario.failures}, failures are not supported with dim 3 yet"
+            )
+        if scenario.swarm_metrics:
+            raise ValueError(
+                "swarm_metrics: got True, the swarm metrics are not supported with dim 3 yet"
+            )
 
 
 def _conditions(
@@ -898,7 +1115,7 @@ def fly(
         (engine.FLOCKING, engine.SYNCHRONOUS, box, params.radius, params.speed, params.noise,
          weights, coefficients, params.regulation, engine.ANGULAR, False),
         (wp, closed, heading, scenario.laps),
-        encode(scenario.obstacles),
+        encode(tuple(o for o in scenario.obstacles if isinstance(o, HalfPlane | Disc | Segment))),
         run.control(heading, scenario.safety),
         rng,
         (deg, phi, counts, waypoint, track, mean_distance, closest, totals),
@@ -923,6 +1140,81 @@ def fly(
         if scenario.swarm_metrics:
             extra["swarm"] = swarm
     final = FlightState(np.column_stack([x, y]), theta, target, arrivals, velocities, failed)
+    return (final, int(last), deg, phi, counts, waypoint, track, mean_distance, closest, totals,
+            snaps, extra)  # fmt: skip
+
+
+def fly3(
+    params: FlockingParams,
+    scenario: Scenario,
+    state: FlightState,
+    rng: np.random.Generator,
+    run: RunParams,
+) -> tuple[Any, ...]:
+    """:func:`fly` in 3D (``kernels.space3d.fly3``; docs/3d.md, "3D flights").
+
+    The same tuple as :func:`fly`'s; ``extra`` holds ``following`` (bool
+    (N,), the informed drones' connected component at the end) too.
+    """
+    from flocknav.kernels import space3d
+
+    n = params.agents
+    pos = np.array(state.positions, dtype=float)
+    e = np.array(state.headings, dtype=float)
+    target = state.target.copy()
+    arrivals = state.arrivals.copy()
+    knows = np.arange(n) < params.informed
+    box = params.space.kernel
+    path = scenario.path
+    demanded = np.zeros((n, 3))
+    if isinstance(path, Waypoints):
+        wp, closed, heading = path.array, path.closed, np.full(3, math.nan)
+        if box > 0.0 and ((wp < 0.0) | (wp >= box)).any():
+            raise ValueError(
+                f"path: got waypoints {path.points}, which must lie in [0, {box:g}) in the "
+                f"periodic cube of side {box:g}"
+            )
+        if (target >= len(wp)).any():
+            raise ValueError(f"state: target must be < {len(wp)}, the path's waypoints")
+        reference = np.full(3, math.nan)
+    else:
+        wp, closed, heading = np.zeros((0, 3)), False, np.array(path.vector)
+        demanded[:] = heading
+        reference = heading.copy()
+    m = len(scenario.obstacles)
+    k_cap = run.max_steps + 1
+    series = k_cap if run.record_series else 0
+    deg = np.zeros(series)
+    phi = np.zeros(series)
+    counts = np.zeros((k_cap, params.hops + 1), np.int64)
+    waypoint = np.zeros(k_cap, np.int64)
+    track = np.zeros(k_cap)
+    mean_distance = np.zeros((k_cap, m))
+    closest = np.zeros(m)
+    totals = np.zeros(3)
+    following = np.zeros(n, np.bool_)
+    coefficients = np.array(
+        [params.c_align, params.alignment_radius, params.c_rep, params.r_rep, params.c_att,
+         params.r_att, params.v_max]
+    )  # fmt: skip
+    weights = np.array(layer_weights(*params.weights))
+    threshold = math.nan if run.threshold is None else run.threshold
+    obstacles = tuple(o for o in scenario.obstacles if isinstance(o, HalfSpace | Sphere | Cylinder))
+    last, _ = space3d.fly3(
+        (pos, e, knows, demanded, target, arrivals),
+        (box, params.radius, params.speed, params.noise, weights, coefficients,
+         params.regulation),
+        (wp, closed, heading, scenario.laps),
+        encode3(obstacles),
+        (run.max_steps, threshold, run.patience, reference, scenario.safety),
+        rng,
+        (deg, phi, counts, waypoint, track, mean_distance, closest, totals, following),
+    )  # fmt: skip
+    extra: dict[str, Any] = {"fail_step": np.full(n, -1, np.int64), "wrecks": 0.0,
+                             "swarm": (None, None, None), "radio": (None, None),
+                             "following": following}  # fmt: skip
+    final = FlightState(pos, e, target, arrivals)
+    snaps = Recording.buffers(run.max_steps, 0, n)
     return (final, int(last), deg, phi, counts, waypoint, track, mean_distance, closest, totals,
             snaps, extra)  # fmt: skip
 
@@ -996,6 +1288,11 @@ def check_flights_memory(
     n = params.agents
     steps = run.max_steps
     record_every = run.record_every
+    if params.dim == 3 and record_every:
+        raise ValueError(
+            f"record_every: got {record_every}, 3D flights cannot be recorded yet (--record, "
+            "--plot and --view are not supported with --dim 3 flights)"
+        )
     frames = steps // record_every + 1 if record_every else 0
     per_step = 40.0 + 8.0 * len(scenario.obstacles) + (16.0 if run.record_series else 0.0)
     series = (steps + 1) * per_step
@@ -1028,7 +1325,8 @@ def run_flights(
     ``record_every > 0`` alone keeps snapshots (see :func:`run_flight`).
     """
     check_int("seed", seed, minimum=0)
-    scenario = navigation_scenario() if scenario is None else scenario
+    scenario = navigation_scenario(params.dim) if scenario is None else scenario
+    check_flight_dim(params, scenario)
     control = flight_run(scenario, run, record_every)
     check_int("trials", trials, minimum=1)
     check_flights_memory(params, scenario, trials, workers, control)

@@ -135,6 +135,12 @@ def _wall(read_wall: Callable[[Any], Any]) -> Callable[[], Any]:
     return read
 
 
+def _altitude() -> Any:
+    from flocknav.navigation import ALTITUDE
+
+    return ALTITUDE
+
+
 def _constant(value: Any) -> Callable[[], Any]:
     return lambda: value
 
@@ -224,6 +230,10 @@ OPTIONS: tuple[Option, ...] = (
     Option("informed", int, "Drones that know the path", FLIGHTS, "FlockingParams.informed"),
     Option("regulation", bool, "Layer regulation", FLIGHTS, "FlockingParams.regulation",
            flag="--regulation/--no-regulation"),
+    Option("dim", int, "2 (the plane) or 3 (3D flights: docs/3d.md)", FLIGHTS,
+           "FlockingParams.dim"),
+    Option("altitude", float, "Height of the 3D flight (dim 3)", FLIGHTS,
+           "navigation_scenario(altitude)", _altitude),
     # navigate and avoid: real-world conditions (docs/realworld.md)
     Option("a_max", float, "Acceleration bound: |v(k+1) - v(k)| <= a_max dt a step (inf: none)",
            FLIGHTS, "FlockingParams.a_max"),

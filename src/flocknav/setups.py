@@ -94,15 +94,30 @@ def _align(values: dict[str, Any]) -> tuple[AlignmentParams, RunParams]:
 
 
 def _flight(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
-    from flocknav.navigation import FlockingParams, avoidance_scenario, navigation_scenario
+    import math
 
+    from flocknav.navigation import FlockingParams, avoidance_scenario, navigation_scenario
+    from flocknav.params import check_dim
+
+    dim = values.get("dim", 2)
+    check_dim(dim)
+    altitude = values.pop("altitude", None)
+    if altitude is not None:
+        check_real("altitude", altitude)
+        if dim != 3:
+            raise ValueError(f"altitude: got {altitude!r}, only 3D flights have one (use dim 3)")
+    height = {} if altitude is None else {"altitude": altitude}
     if kind == "navigate":
-        from flocknav.scenarios.paths import rectangle
+        from flocknav.scenarios.paths import rectangle, rectangle3d
 
         size = {k: values.pop(k) for k in ("width", "height") if k in values}
-        scenario = replace(navigation_scenario(), path=rectangle(**size))
+        if dim == 3:
+            scenario = navigation_scenario(3, **height)
+            scenario = replace(scenario, path=rectangle3d(**size, **height))
+        else:
+            scenario = replace(navigation_scenario(), path=rectangle(**size))
     else:
-        from flocknav.scenarios.obstacles import wall
+        from flocknav.scenarios.obstacles import wall, wall3d
 
         given = {k: values.pop(k) for k in ("wall", "detection", "avoid_heading") if k in values}
         for key, value in given.items():  # refused under the option's own name
@@ -111,8 +126,13 @@ def _flight(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
             given.get(k, options.default("avoid", k))
             for k in ("wall", "detection", "avoid_heading")
         )
-        obstacle = wall(x, detection=detection, heading=heading)
-        scenario = replace(avoidance_scenario(), obstacles=(obstacle,))
+        if dim == 3:  # the wall as a vertical half-space; the heading an azimuth
+            aim = (math.cos(heading), math.sin(heading), 0.0)
+            obstacle3 = wall3d(x, detection=detection, heading=aim)
+            scenario = replace(avoidance_scenario(3, **height), obstacles=(obstacle3,))
+        else:
+            obstacle = wall(x, detection=detection, heading=heading)
+            scenario = replace(avoidance_scenario(), obstacles=(obstacle,))
     scenario = replace(scenario, **{k: values.pop(k) for k in _SCENARIO_KEYS if k in values})
     failures = values.pop("failures", None)
     informed_at = values.pop("fail_informed_at", None)

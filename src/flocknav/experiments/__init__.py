@@ -43,6 +43,7 @@ EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
     # Beyond the paper: three dimensions (docs/3d.md).
     "3d-table1": three_d.run_3d_table1,
     "3d-radius": three_d.run_3d_radius,
+    "3d-avoid": three_d.run_3d_avoid,
 }
 
 

@@ -13,7 +13,7 @@ from flocknav.files import atomic
 
 # The experiments beyond the paper (flocknav.experiments.classic and .hierarchy).
 CLASSIC = ("vicsek1995", "chate2004")
-BEYOND = (*CLASSIC, "hierarchy", "robustness", "3d-table1", "3d-radius")
+BEYOND = (*CLASSIC, "hierarchy", "robustness", "3d-table1", "3d-radius", "3d-avoid")
 
 TITLES = {
     "table1": "Table 1 - model comparison (section 4.1)",
@@ -31,6 +31,7 @@ TITLES = {
     "robustness": "Beyond the paper: does WVEM survive the real world? (docs/realworld.md)",
     "3d-table1": "Beyond the paper: Table 1 in three dimensions (docs/3d.md)",
     "3d-radius": "Beyond the paper: Figure 8 in three dimensions (docs/3d.md)",
+    "3d-avoid": "Beyond the paper: a building in the way, in three dimensions (docs/3d.md)",
 }
 
 
@@ -135,6 +136,38 @@ def _highlights(name: str, s: Any) -> list[str]:
         return _hierarchy(s)
     if name == "robustness":
         return _robustness(s)
+    if name == "3d-avoid":
+        b = s["building"]
+        lines = [
+            f"The flock (15 drones, the paper's flocking parameters) flies east at a vertical "
+            f"cylinder of radius {b['radius']:g} centred on its line of flight at "
+            f"({b['center_xy'][0]:g}, {b['center_xy'][1]:g}), avoiding along the surface; "
+            f"{s['trials']} flights each. Its 2D twin is a disc of the same centre and radius."
+        ]
+        for key in ("3d-on", "3d-off", "2d-on", "2d-off"):
+            v = s[key]
+            lines.append(
+                f"{key[:2].upper()}, regulation {key[3:]}: closest approach "
+                f"{v['closest_approach_min']:.3f}, flights that reached the building "
+                f"{v['crossed']} of {s['trials']}, moves into it {v['collisions']}, followers "
+                f"{v['followers_mean']:.1f} of 14, drone pair-steps under safety "
+                f"{v['drone_collisions']}, Dis over the last steps {v['dis_mean']:.2f}."
+            )
+        change = "; ".join(
+            f"regulation {r}: closest approach {s['2d-' + r]['closest_approach_min']:.3f} -> "
+            f"{s['3d-' + r]['closest_approach_min']:.3f}, drone pair-steps under safety "
+            f"{s['2d-' + r]['drone_collisions']} -> {s['3d-' + r]['drone_collisions']}, "
+            f"followers {s['2d-' + r]['followers_mean']:.1f} -> "
+            f"{s['3d-' + r]['followers_mean']:.1f}"
+            for r in ("on", "off")
+        )
+        lines.append(
+            f"What changes from 2D to 3D: {change}. The cylinder is infinite in z, so no drone "
+            "can pass over it; the 3D flock is spread in height as well, which leaves its drones "
+            "more room (fewer close pairs). In both, the flock splits round the building and "
+            "only part of it stays in the informed drone's group."
+        )
+        return lines
     if name == "3d-table1":
         return _table1_3d(s)
     if name == "3d-radius":

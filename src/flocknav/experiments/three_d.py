@@ -122,3 +122,65 @@ def run_3d_radius(settings: Settings) -> Outcome:
         "optimal_radius_rule": "smallest mean k_con with censored runs counted as k_max",
     }
     return Outcome("3d-radius", frame, summary, fig)
+
+
+# 3d-avoid: a building (a vertical cylinder) in the flock's way, and its 2D twin (a disc).
+BUILDING = ((13.0, 0.85), 1.5)  # centre (x, y) on the flock's line of flight, radius
+
+
+def run_3d_avoid(settings: Settings) -> Outcome:
+    """The flock flying east at a building, with and without layer regulation, in 3D and
+    (for comparison) in 2D with a disc of the same centre and radius."""
+    from dataclasses import replace
+
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from flocknav.navigation import FlockingParams, avoidance_scenario, run_flights
+    from flocknav.scenarios import Cylinder, Disc
+
+    trials = settings.count(100, 3)
+    (cx, cy), radius = BUILDING
+    scenes = {
+        3: replace(avoidance_scenario(dim=3), obstacles=(Cylinder((cx, cy), radius),)),
+        2: replace(avoidance_scenario(), obstacles=(Disc((cx, cy), radius),)),
+    }
+    frames = []
+    summary: dict[str, Any] = {"trials": trials, "building": {"center_xy": [cx, cy],
+                               "radius": radius, "avoidance": "along the surface"}}  # fmt: skip
+    for dim, scenario in scenes.items():
+        for regulation in (True, False):
+            params = FlockingParams(dim=dim, regulation=regulation)
+            flights = run_flights(params, scenario, trials=trials, seed=settings.seed,
+                                  workers=settings.workers)  # fmt: skip
+            s = flights.summary()
+            frame = flights.to_frame()
+            frame["dim_value"], frame["regulation_value"] = dim, regulation
+            frames.append(frame)
+            summary[f"{dim}d-{'on' if regulation else 'off'}"] = {
+                k: s[k]
+                for k in (
+                    "dis_mean",
+                    "closest_approach_min",
+                    "crossed",
+                    "collisions",
+                    "followers_mean",
+                    "drone_collisions",
+                )
+            }
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    labels = ["2D on", "2D off", "3D on", "3D off"]
+    keys = ["2d-on", "2d-off", "3d-on", "3d-off"]
+    for ax, (column, title) in zip(axes, (("followers_mean", "followers at the end (of 14)"),
+                                          ("closest_approach_min", "closest approach (min)"),
+                                          ("crossed", "flights that reached the building")),
+                                   strict=True):  # fmt: skip
+        ax.bar(range(4), [summary[k][column] for k in keys], color=["C0", "C1", "C0", "C1"],
+               alpha=0.9)  # fmt: skip
+        ax.set_xticks(range(4), labels)
+        ax.set_title(title, fontsize="medium")
+        ax.axhline(0.0, color="black", lw=0.6)
+    fig.suptitle(f"A building (cylinder r = {radius:g}) in the way: regulation on and off, 3D "
+                 "against its 2D twin (a disc)")  # fmt: skip
+    fig.tight_layout()
+    return Outcome("3d-avoid", pd.concat(frames, ignore_index=True), summary, fig)

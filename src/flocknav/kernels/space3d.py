@@ -721,3 +721,600 @@ def run3(drones, model, control, rng, measures, snapshots):
             pos[i, a] = st[a, p]
             e_in[i, a] = st[3 + a, p]
     return k, k_con
+
+
+# --- 3D flights (docs/3d.md, "3D flights") ------------------------------------------
+#
+# Obstacles: a kind and six numbers. HALF_SPACE (px, py, pz, nx, ny, nz): a point
+# of the plane and the unit normal into free space, inside (p - P) . n < 0;
+# SPHERE (cx, cy, cz, R, 0, 0); CYLINDER (cx, cy, R, 0, 0, 0), vertical.
+
+HALF_SPACE = 0
+SPHERE = 1
+CYLINDER = 2
+
+# Per-drone sums of a flight step, one row each: the weighted alignment sum
+# (3), c_rep rep + c_att att (3, scaled by a power of two), drones closer than
+# `safety` and at distance 0 (both counting the drone itself), and the
+# smallest squared distance within reach.
+AX, AY, AZ, FX3, FY3, FZ3, CLOSE3, ZERO3, MIND3 = 0, 1, 2, 3, 4, 5, 6, 7, 8
+NSUM3 = 9
+# A tangent projection this short (squared) counts as 0 (docs/3d.md, "3D flights").
+_TINY2 = 1e-24
+
+
+@njit(cache=True, nogil=True)
+def signed_distance3(kind, g, x, y, z):
+    """Distance from ``(x, y, z)`` to the obstacle's surface, negative inside."""
+    if kind == HALF_SPACE:
+        return (x - g[0]) * g[3] + (y - g[1]) * g[4] + (z - g[2]) * g[5]
+    if kind == SPHERE:
+        dx = x - g[0]
+        dy = y - g[1]
+        dz = z - g[2]
+        return math.sqrt(dx * dx + dy * dy + dz * dz) - g[3]
+    return math.hypot(x - g[0], y - g[1]) - g[2]
+
+
+@njit(cache=True, nogil=True)
+def surface_normal3(kind, g, x, y, z):
+    """The outward unit normal at the surface point nearest ``(x, y, z)``.
+
+    At a sphere's centre: +z; on a cylinder's axis: +x (every surface point
+    is then nearest).
+    """
+    if kind == HALF_SPACE:
+        return g[3], g[4], g[5]
+    if kind == SPHERE:
+        return _unit(x - g[0], y - g[1], z - g[2], 0.0, 0.0, 1.0)
+    a, b, _ = _unit(x - g[0], y - g[1], 0.0, 1.0, 0.0, 0.0)
+    return a, b, 0.0
+
+
+@njit(cache=True, nogil=True)
+def avoidance3(kind, g, fixed, x, y, z, ex, ey, ez):
+    """The avoidance heading of a drone at ``(x, y, z)`` flying the unit heading ``e``.
+
+    ``fixed`` (3,), not NaN: that unit vector. Else along the surface: ``e``
+    projected on the tangent plane at the nearest surface point, normalised;
+    where that projection is 0 (its length <= 1e-12: the heading along the
+    normal, up to rounding), the tangent direction closest to +z (+z
+    projected); where that is 0 too (a horizontal tangent plane), the first
+    vector of the plane's basis (:func:`basis` of the normal).
+    """
+    if not math.isnan(fixed[0]):
+        return fixed[0], fixed[1], fixed[2]
+    nx, ny, nz = surface_normal3(kind, g, x, y, z)
+    d = ex * nx + ey * ny + ez * nz
+    tx = ex - d * nx
+    ty = ey - d * ny
+    tz = ez - d * nz
+    if tx * tx + ty * ty + tz * tz > _TINY2:
+        return _unit(tx, ty, tz, 0.0, 0.0, 1.0)
+    tx = -nz * nx
+    ty = -nz * ny
+    tz = 1.0 - nz * nz
+    if tx * tx + ty * ty + tz * tz > _TINY2:
+        return _unit(tx, ty, tz, 0.0, 0.0, 1.0)
+    t1, _ = basis(nx, ny, nz)
+    return t1[0], t1[1], t1[2]
+
+
+@njit(cache=True, nogil=True)
+def point_segment3(px, py, pz, ax, ay, az, bx, by, bz):
+    """Distance from ``p`` to the segment from ``a`` to ``b`` in 3D."""
+    ex = bx - ax
+    ey = by - ay
+    ez = bz - az
+    den = ex * ex + ey * ey + ez * ez
+    t = 0.0
+    if den > 0.0:
+        t = min(max(((px - ax) * ex + (py - ay) * ey + (pz - az) * ez) / den, 0.0), 1.0)
+    dx = px - ax - t * ex
+    dy = py - ay - t * ey
+    dz = pz - az - t * ez
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True, nogil=True)
+def cross_track3(px, py, pz, wp, closed, heading, start):
+    """Distance from ``p`` to the path: the 3D polyline, or the line through ``start``
+    along the unit ``heading`` (a constant heading; ``heading[0]`` NaN: waypoints)."""
+    if not math.isnan(heading[0]):
+        dx = px - start[0]
+        dy = py - start[1]
+        dz = pz - start[2]
+        cx = dy * heading[2] - dz * heading[1]
+        cy = dz * heading[0] - dx * heading[2]
+        cz = dx * heading[1] - dy * heading[0]
+        return math.sqrt(cx * cx + cy * cy + cz * cz)
+    p = wp.shape[0]
+    if p == 1:
+        return point_segment3(px, py, pz, wp[0, 0], wp[0, 1], wp[0, 2], wp[0, 0], wp[0, 1],
+                              wp[0, 2])  # fmt: skip
+    best = math.inf
+    legs = p if closed else p - 1
+    for s in range(legs):
+        e = (s + 1) % p
+        best = min(best, point_segment3(px, py, pz, wp[s, 0], wp[s, 1], wp[s, 2], wp[e, 0],
+                                        wp[e, 1], wp[e, 2]))  # fmt: skip
+    return best
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
+def _flight_sums3(bx, by, bz, bu, bv, bw, xi, yi, zi, ra2, forces, reach2, s2, best2, out, p):
+    """Every term of eq. 16-17 in 3D for the drone at ``(xi, yi, zi)`` over candidates ``b*``.
+
+    As the 2D engine's: ``forces = (r_rep, r_att, c_rep / r_rep, c_att /
+    (r_att - r_rep))`` (scaled), one factor ``(r_rep - d) / d`` times the
+    constant of the range; only the order of summation relaxed; a candidate at
+    distance 0 adds to no term.
+    """
+    r_rep, r_att, k_rep, k_att = forces
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    close = 0.0
+    zero = 0.0
+    closer = 0.0
+    for t in range(bx.shape[0]):
+        dx = xi - bx[t]  # x_ij = x_i - x_j points from j to i
+        dy = yi - by[t]
+        dz = zi - bz[t]
+        d2 = dx * dx + dy * dy + dz * dz
+        seen = d2 > 0.0
+        aligned = seen & (d2 <= ra2)
+        ax += bu[t] if aligned else 0.0
+        ay += bv[t] if aligned else 0.0
+        az += bw[t] if aligned else 0.0
+        d = math.sqrt(d2)
+        inside = seen & (d <= r_att)
+        w = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
+        fx += w * dx if inside else 0.0
+        fy += w * dy if inside else 0.0
+        fz += w * dz if inside else 0.0
+        close += 1.0 if d2 < s2 else 0.0
+        zero += 1.0 if d2 == 0.0 else 0.0
+        closer += 1.0 if seen & (d2 <= reach2) & (d2 < best2) else 0.0
+    out[AX, p] = ax
+    out[AY, p] = ay
+    out[AZ, p] = az
+    out[FX3, p] = fx
+    out[FY3, p] = fy
+    out[FZ3, p] = fz
+    out[CLOSE3, p] = close
+    out[ZERO3, p] = zero
+    mind = np.inf
+    if closer > 0.0:
+        for t in range(bx.shape[0]):
+            dx = xi - bx[t]
+            dy = yi - by[t]
+            dz = zi - bz[t]
+            d2 = dx * dx + dy * dy + dz * dz
+            if 0.0 < d2 <= reach2 and d2 < mind:
+                mind = d2
+    out[MIND3, p] = mind
+
+
+@njit(cache=True, nogil=True)
+def flight_sums3(s, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, out):
+    """:func:`_flight_sums3` of every drone (band by band, as :func:`heading_sums3`).
+
+    ``wv`` (3, N): the weighted unit headings by sorted position. Returns
+    ``best2`` lowered to the smallest squared pair distance within reach seen.
+    """
+    n = s.shape[1]
+    x = s[X]
+    y = s[Y]
+    z = s[Z]
+    if brute:  # a periodic cube too small for cells: every drone at its minimum image
+        bx = np.empty(n)
+        by = np.empty(n)
+        bz = np.empty(n)
+        for p in range(n):
+            for q in range(n):
+                bx[q] = x[p] + minimum_image(x[q] - x[p], box)
+                by[q] = y[p] + minimum_image(y[q] - y[p], box)
+                bz[q] = z[p] + minimum_image(z[q] - z[p], box)
+            _flight_sums3(bx, by, bz, wv[0], wv[1], wv[2], x[p], y[p], z[p], ra2, forces,
+                          reach2, s2, best2, out, p)  # fmt: skip
+            best2 = min(best2, out[MIND3, p])
+        return best2
+    mx, my, mz = grid[0], grid[1], grid[2]
+    size = 2 * n + 2 * PAD
+    bx = np.empty(size)
+    by = np.empty(size)
+    bz = np.empty(size)
+    bu = np.empty(size)
+    bv = np.empty(size)
+    bw = np.empty(size)
+    col = np.empty(mx + 3, np.int64)
+    rows = np.empty(9, np.int64)
+    shy = np.empty(9)
+    shz = np.empty(9)
+    for cz in range(mz):
+        for cy in range(my):
+            base = (cz * my + cy) * mx
+            if start[base] == start[base + mx]:
+                continue
+            nrow = 0
+            for dz in range(-1, 2):
+                rz, oz = _wrap(cz + dz, mz, box)
+                if rz < 0:
+                    continue
+                for dy in range(-1, 2):
+                    ry, oy = _wrap(cy + dy, my, box)
+                    if ry < 0:
+                        continue
+                    rows[nrow] = (rz * my + ry) * mx
+                    shy[nrow] = oy
+                    shz[nrow] = oz
+                    nrow += 1
+            nb = 0
+            for e in range(mx + 2):
+                col[e] = nb
+                cx, ox = _wrap(e - 1, mx, box)
+                if cx < 0:
+                    continue
+                for k in range(nrow):
+                    c = rows[k] + cx
+                    oy = shy[k]
+                    oz = shz[k]
+                    for q in range(start[c], start[c + 1]):
+                        bx[nb] = x[q] + ox
+                        by[nb] = y[q] + oy
+                        bz[nb] = z[q] + oz
+                        bu[nb] = wv[0, q]
+                        bv[nb] = wv[1, q]
+                        bw[nb] = wv[2, q]
+                        nb += 1
+            col[mx + 2] = nb
+            for t in range(nb, nb + PAD):
+                bx[t] = np.inf
+                by[t] = np.inf
+                bz[t] = np.inf
+                bu[t] = 0.0
+                bv[t] = 0.0
+                bw[t] = 0.0
+            for cx in range(mx):
+                p0 = start[base + cx]
+                p1 = start[base + cx + 1]
+                if p0 == p1:
+                    continue
+                t0 = col[cx]
+                t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach
+                for p in range(p0, p1):
+                    _flight_sums3(bx[t0:t8], by[t0:t8], bz[t0:t8], bu[t0:t8], bv[t0:t8],
+                                  bw[t0:t8], x[p], y[p], z[p], ra2, forces, reach2, s2, best2,
+                                  out, p)  # fmt: skip
+                    best2 = min(best2, out[MIND3, p])
+    return best2
+
+
+@njit(cache=True, nogil=True)
+def _norm3(a, b, c):
+    """``|(a, b, c)|`` without underflow or overflow of the squares."""
+    n2 = a * a + b * b + c * c
+    if 1e-290 < n2 < 1e290:
+        return math.sqrt(n2)
+    m = max(abs(a), abs(b), abs(c))
+    if m == 0.0:
+        return 0.0
+    a /= m
+    b /= m
+    c /= m
+    return m * math.sqrt(a * a + b * b + c * c)
+
+
+@njit(cache=True, nogil=True)
+def fly3(drones, model, path, obstacles, control, rng, measures):
+    """Run one 3D flight (eq. 13-19 in 3D) in place; returns ``(last_step, k_con)``.
+
+    drones, by label: ``(pos, e, knows, demanded, target, arrivals)``: float64
+        (N, 3) positions and unit headings (overwritten with the last
+        step's), bool (N,) the drones that know the path, float64 (N, 3) each
+        one's constant demanded heading (unused with waypoints), int64 (N,)
+        its current waypoint and the waypoints it has reached (in place).
+    model: ``(box, radius, speed, noise, weights, coefficients, regulation)``:
+        box 0.0 for open space; weights ``[unused, k_0, ..., k_H]`` by layer
+        code; coefficients float64 (7,) ``c_align, r_align, c_rep, r_rep,
+        c_att, r_att, v_max``.
+    path: ``(wp, closed, heading, laps)``: waypoints float64 (P, 3) (P = 0:
+        none), heading float64 (3,) the constant heading the cross-track is
+        measured along (NaN with waypoints), laps as in 2D.
+    obstacles (M): ``(kind, geometry, detection, fixed)``: int64 (M,),
+        float64 (M, 6), (M,), (M, 3) (rows of NaN: along the surface).
+    control: ``(max_steps, threshold, patience, reference, safety)``:
+        reference float64 (3,), NaN for the flock's mean heading.
+    measures, one row a step (each off when of length 0): ``(deg, phi,
+        counts, waypoint, track, mean_distance, closest, totals,
+        following)`` as the 2D engine's, and following: bool (N,), gets the
+        drones in the informed drones' connected component at the end.
+    """
+    pos, e_in, knows, demanded, target, arrivals = drones
+    box, radius, speed, noise, weights, coefficients, regulation = model
+    wp, closed, path_heading, laps = path
+    ob_kind, ob_geom, ob_detect, ob_fixed = obstacles
+    max_steps, threshold, patience, reference, safety = control
+    deg_out, phi_out, counts, waypoint, track, mean_distance, closest, totals, following = measures
+    n = pos.shape[0]
+    m_obs = ob_kind.shape[0]
+    hops = weights.shape[0] - 2
+    st = np.empty((NROW, n))
+    for i in range(n):
+        for a in range(3):
+            st[a, i] = pos[i, a]
+            st[3 + a, i] = e_in[i, a]
+    kn = knows.copy()
+    ids = np.arange(n)
+    st_to = np.empty_like(st)
+    kn_to = np.empty_like(kn)
+    ids_to = np.empty_like(ids)
+    cell = np.empty(n, np.int64)
+    start = np.empty(2, np.int64)
+    runs = (np.empty(27, np.int64), np.empty(27, np.int64), np.empty((27, 3)))
+    layer = np.empty(n, np.int64)
+    queue = np.empty(n, np.int64)
+    regulated = np.zeros(n, np.bool_)
+    detects = np.zeros(n, np.bool_)
+    avoid = np.zeros((3, n))
+    dem = np.zeros((3, n))
+    wv = np.empty((3, n))
+    sums = np.empty((NSUM3, n))
+    noisy = noise > 0.0
+    draws = np.zeros((n, 2))
+    c_lo = -1.0 if noise >= _TWO_PI else math.cos(0.5 * noise)
+    c_align, r_align, c_rep, r_rep, c_att, r_att, v_max = (
+        coefficients[0], coefficients[1], coefficients[2], coefficients[3],
+        coefficients[4], coefficients[5], coefficients[6],
+    )  # fmt: skip
+    reach = max(radius, r_align, r_att, safety)
+    e_f = math.frexp(max(c_rep, c_att))[1]
+    forces = (r_rep, r_att, math.ldexp(c_rep, -e_f) / r_rep,
+              math.ldexp(c_att, -e_f) / (r_att - r_rep))  # fmt: skip
+    ra2 = r_align * r_align
+    scale_back = math.ldexp(1.0, e_f)
+    reach2 = reach * reach
+    s2 = safety * safety
+    best2 = math.inf
+    close_pairs = 0.0
+    hits = 0.0
+    self_close = 1.0 if s2 > 0.0 else 0.0
+    stop_on_deg = not math.isnan(threshold)
+    record_deg = deg_out.shape[0] > 0
+    record_phi = phi_out.shape[0] > 0
+    distance_sum = np.zeros(m_obs)
+    for mo in range(m_obs):
+        closest[mo] = math.inf
+    p_count = wp.shape[0]
+    lead = -1
+    for i in range(n):
+        if knows[i]:
+            lead = i
+            break
+    origin = np.zeros(3)
+    for a in range(3):
+        if lead >= 0:
+            origin[a] = pos[lead, a]
+        elif n > 0:
+            origin[a] = np.mean(pos[:, a])
+    streak = 0
+    k_first = 0
+    k_con = -1
+    k = 0
+    grid = grid_shape3(st, box, reach)
+    brute = False
+    while True:
+        # 1. Cells.
+        grid = grid_shape3(st, box, reach)
+        brute = box > 0.0 and grid[0] < 3
+        if not brute:
+            ncell = grid[0] * grid[1] * grid[2]
+            if start.shape[0] < ncell + 1:
+                start = np.empty(ncell + 1, np.int64)
+            resort3(st, kn, ids, grid, cell, start, st_to, kn_to, ids_to)
+            st, st_to = st_to, st
+            kn, kn_to = kn_to, kn
+            ids, ids_to = ids_to, ids
+        px = st[X]
+        py = st[Y]
+        pz = st[Z]
+        # 2. Scenario flags and regulation.
+        if m_obs > 0:
+            distance_sum[:] = 0.0
+            for p in range(n):
+                best = math.inf
+                detects[p] = False
+                for mo in range(m_obs):
+                    d = signed_distance3(ob_kind[mo], ob_geom[mo], px[p], py[p], pz[p])
+                    closest[mo] = min(closest[mo], d)
+                    distance_sum[mo] += d
+                    if d <= ob_detect[mo] and d < best:
+                        best = d
+                        detects[p] = True
+                        avoid[0, p], avoid[1, p], avoid[2, p] = avoidance3(
+                            ob_kind[mo], ob_geom[mo], ob_fixed[mo], px[p], py[p], pz[p],
+                            st[EX, p], st[EY, p], st[EZ, p],
+                        )  # fmt: skip
+                regulated[p] = kn[p] or (regulation and detects[p])
+        alpha = regulated if m_obs > 0 else kn
+        # 3. Path: the informed drones' demanded headings.
+        for p in range(n):
+            if not kn[p]:
+                continue
+            i = ids[p]
+            if p_count == 0:
+                dem[0, p] = demanded[i, 0]
+                dem[1, p] = demanded[i, 1]
+                dem[2, p] = demanded[i, 2]
+                continue
+            w = target[i]
+            dx = minimum_image(wp[w, 0] - px[p], box)
+            dy = minimum_image(wp[w, 1] - py[p], box)
+            dz = minimum_image(wp[w, 2] - pz[p], box)
+            if math.sqrt(dx * dx + dy * dy + dz * dz) <= speed:
+                arrivals[i] += 1
+                if closed:
+                    target[i] = (w + 1) % p_count
+                elif w + 1 < p_count:
+                    target[i] = w + 1
+            w = target[i]
+            if not closed and arrivals[i] >= p_count:  # end of an open path: fly on
+                dem[0, p] = st[EX, p]
+                dem[1, p] = st[EY, p]
+                dem[2, p] = st[EZ, p]
+            else:
+                dx = minimum_image(wp[w, 0] - px[p], box)
+                dy = minimum_image(wp[w, 1] - py[p], box)
+                dz = minimum_image(wp[w, 2] - pz[p], box)
+                dem[0, p], dem[1, p], dem[2, p] = _unit(dx, dy, dz, st[EX, p], st[EY, p],
+                                                        st[EZ, p])  # fmt: skip
+        if m_obs > 0:
+            for p in range(n):
+                if detects[p] and alpha[p]:  # avoidance outranks navigation (eq. 15)
+                    dem[0, p] = avoid[0, p]
+                    dem[1, p] = avoid[1, p]
+                    dem[2, p] = avoid[2, p]
+        # 4. Layers.
+        n_alpha = layers3(st, alpha, layer, box, radius, hops, grid, start, brute, runs, queue)
+        # 5. Measurements of step k.
+        deg = 0.0
+        if stop_on_deg or record_deg or record_phi:
+            exact = record_deg or k >= max_steps
+            deg, phi = deg_phi3(st, alpha, n_alpha, reference,
+                                threshold if stop_on_deg else 2.0, exact)  # fmt: skip
+            if record_deg:
+                deg_out[k] = deg
+            if record_phi:
+                phi_out[k] = phi
+        if counts.shape[0] > 0:
+            for p in range(n):
+                counts[k, layer[p] - 1] += 1
+        if waypoint.shape[0] > 0:
+            cxs = 0.0
+            cys = 0.0
+            czs = 0.0
+            for p in range(n):
+                cxs += px[p]
+                cys += py[p]
+                czs += pz[p]
+            waypoint[k] = target[lead] if lead >= 0 else -1
+            track[k] = cross_track3(cxs / n, cys / n, czs / n, wp, closed, path_heading, origin)
+            for mo in range(m_obs):
+                mean_distance[k, mo] = distance_sum[mo] / n
+        for p in range(n):
+            w = weights[layer[p]]
+            wv[0, p] = w * st[EX, p]
+            wv[1, p] = w * st[EY, p]
+            wv[2, p] = w * st[EZ, p]
+        step2 = flight_sums3(st, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
+                             sums)  # fmt: skip
+        for p in range(n):
+            close_pairs += 0.5 * (sums[CLOSE3, p] - self_close)
+            if sums[ZERO3, p] > 1.0:  # another drone at the same point
+                step2 = 0.0
+        best2 = min(best2, step2)
+        # 6. Stop.
+        if stop_on_deg:
+            if deg >= threshold:
+                if streak == 0:
+                    k_first = k
+                streak += 1
+                if streak >= patience:
+                    k_con = k_first
+                    break
+            else:
+                streak = 0
+        finished = False
+        if lead >= 0 and p_count > 0 and laps > 0:
+            need = 1 + p_count * laps if closed else p_count
+            finished = arrivals[lead] >= need
+        if k >= max_steps or finished:
+            break
+        # 7. Noise: (c, phi) a drone, in label order.
+        if noisy:
+            for i in range(n):
+                draws[i, 0] = rng.uniform(c_lo, 1.0)
+                draws[i, 1] = rng.uniform(0.0, _TWO_PI)
+        # 8. Velocity, 9. move.
+        cap = min(speed, v_max)
+        for p in range(n):
+            i = ids[p]
+            c = draws[i, 0]
+            ph = draws[i, 1]
+            if alpha[p]:  # flies its demanded heading at v0 (capped at v_max)
+                a, b, cz = dem[0, p], dem[1, p], dem[2, p]
+                if noisy:
+                    a, b, cz = cap_turn(a, b, cz, c, ph)
+                vx = cap * a
+                vy = cap * b
+                vz = cap * cz
+            else:
+                if detects[p]:  # regulation off: avoidance as the alignment heading
+                    a, b, cz = avoid[0, p], avoid[1, p], avoid[2, p]
+                else:
+                    a, b, cz = _unit(sums[AX, p], sums[AY, p], sums[AZ, p], st[EX, p],
+                                     st[EY, p], st[EZ, p])  # fmt: skip
+                if noisy:
+                    a, b, cz = cap_turn(a, b, cz, c, ph)
+                vx = c_align * speed * a + sums[FX3, p] * scale_back
+                vy = c_align * speed * b + sums[FY3, p] * scale_back
+                vz = c_align * speed * cz + sums[FZ3, p] * scale_back
+                norm = _norm3(vx, vy, vz)
+                if norm > 0.0:
+                    scale = min(norm, v_max) / norm
+                    a = vx / norm
+                    b = vy / norm
+                    cz = vz / norm
+                    vx *= scale
+                    vy *= scale
+                    vz *= scale
+                else:  # no velocity: the heading is kept
+                    a = st[EX, p]
+                    b = st[EY, p]
+                    cz = st[EZ, p]
+            xn = px[p] + vx
+            yn = py[p] + vy
+            zn = pz[p] + vz
+            for mo in range(m_obs):
+                if signed_distance3(ob_kind[mo], ob_geom[mo], xn, yn, zn) < 0.0:
+                    hits += 1.0
+            if box > 0.0:
+                xn = wrap_coordinate(xn, box)
+                yn = wrap_coordinate(yn, box)
+                zn = wrap_coordinate(zn, box)
+            px[p] = xn
+            py[p] = yn
+            pz[p] = zn
+            st[EX, p] = a
+            st[EY, p] = b
+            st[EZ, p] = cz
+        k += 1
+    # The followers: the informed drones' connected component of the final state.
+    if following.shape[0] > 0:
+        grid = grid_shape3(st, box, radius)
+        brute = box > 0.0 and grid[0] < 3
+        if not brute:
+            ncell = grid[0] * grid[1] * grid[2]
+            if start.shape[0] < ncell + 1:
+                start = np.empty(ncell + 1, np.int64)
+            resort3(st, kn, ids, grid, cell, start, st_to, kn_to, ids_to)
+            st, st_to = st_to, st
+            kn, kn_to = kn_to, kn
+            ids, ids_to = ids_to, ids
+        layers3(st, kn, layer, box, radius, n + 1, grid, start, brute, runs, queue)
+        for p in range(n):
+            following[ids[p]] = layer[p] <= n + 1
+    for p in range(n):
+        i = ids[p]
+        for a in range(3):
+            pos[i, a] = st[a, p]
+            e_in[i, a] = st[3 + a, p]
+    if totals.shape[0] > 0:
+        totals[0] = math.sqrt(best2)
+        totals[1] = close_pairs
+        totals[2] = hits
+    return k, k_con

@@ -5,11 +5,27 @@ from __future__ import annotations
 from dataclasses import asdict, fields
 from typing import Any
 
-from flocknav.scenarios.obstacles import Disc, HalfPlane, Obstacle, Segment
+from flocknav.scenarios.obstacles import (
+    Cylinder,
+    Disc,
+    HalfPlane,
+    HalfSpace,
+    Obstacle,
+    Obstacle3,
+    Segment,
+    Sphere,
+)
 from flocknav.scenarios.paths import ConstantHeading, Path, Waypoints
 
 _PATHS: dict[str, type] = {"constant": ConstantHeading, "waypoints": Waypoints}
-_OBSTACLES: dict[str, type] = {"half_plane": HalfPlane, "disc": Disc, "segment": Segment}
+_OBSTACLES: dict[str, type] = {
+    "half_plane": HalfPlane,
+    "disc": Disc,
+    "segment": Segment,
+    "half_space": HalfSpace,
+    "sphere": Sphere,
+    "cylinder": Cylinder,
+}
 
 
 def _typed(obj: Any, table: dict[str, type]) -> dict[str, Any]:
@@ -44,12 +60,12 @@ def path_from_dict(data: dict[str, Any]) -> Path:
     return path
 
 
-def obstacle_to_dict(obstacle: Obstacle) -> dict[str, Any]:
+def obstacle_to_dict(obstacle: Obstacle | Obstacle3) -> dict[str, Any]:
     return _typed(obstacle, _OBSTACLES)
 
 
-def obstacle_from_dict(data: dict[str, Any]) -> Obstacle:
-    obstacle: Obstacle = _build(data, _OBSTACLES, "obstacle")
+def obstacle_from_dict(data: dict[str, Any]) -> Obstacle | Obstacle3:
+    obstacle: Obstacle | Obstacle3 = _build(data, _OBSTACLES, "obstacle")
     return obstacle
 
 
