@@ -307,6 +307,67 @@ def _weight_sum(bx, by, bz, bk, xi, yi, zi, r2):
 
 
 @njit(cache=True, nogil=True)
+def _fill_band3(cy, cz, grid, box, start, src, band, col, rows, shy, shz):
+    """Copy the drones of the 3 x 3 rows of cells (along x) around row (cy, cz), shifted
+    next to it, into ``band``: ordered by column, with the periodic images of the last and
+    first columns before and after, so that the 27-cell block of cell cx is the one
+    contiguous range ``col[cx]:col[cx + 3]``; ``PAD`` far-away weightless entries follow.
+
+    ``src`` is ``(x, y, z, wv, wk)`` by sorted position (wv: (3, N) weighted headings; wk:
+    the weights, copied only when not empty) and ``band`` the buffers ``(bx, by, bz, bu,
+    bv, bw, bk)``. Returns the band's length.
+    """
+    mx, my, mz = grid
+    x, y, z, wv, wk = src
+    bx, by, bz, bu, bv, bw, bk = band
+    weighted = wk.shape[0] > 0
+    nrow = 0
+    for dz in range(-1, 2):
+        rz, oz = _wrap(cz + dz, mz, box)
+        if rz < 0:
+            continue
+        for dy in range(-1, 2):
+            ry, oy = _wrap(cy + dy, my, box)
+            if ry < 0:
+                continue
+            rows[nrow] = (rz * my + ry) * mx
+            shy[nrow] = oy
+            shz[nrow] = oz
+            nrow += 1
+    nb = 0
+    for e in range(mx + 2):
+        col[e] = nb
+        cx, ox = _wrap(e - 1, mx, box)
+        if cx < 0:
+            continue
+        for k in range(nrow):
+            c = rows[k] + cx
+            oy = shy[k]
+            oz = shz[k]
+            for q in range(start[c], start[c + 1]):
+                bx[nb] = x[q] + ox
+                by[nb] = y[q] + oy
+                bz[nb] = z[q] + oz
+                bu[nb] = wv[0, q]
+                bv[nb] = wv[1, q]
+                bw[nb] = wv[2, q]
+                if weighted:
+                    bk[nb] = wk[q]
+                nb += 1
+    col[mx + 2] = nb
+    for t in range(nb, nb + PAD):
+        bx[t] = np.inf
+        by[t] = np.inf
+        bz[t] = np.inf
+        bu[t] = 0.0
+        bv[t] = 0.0
+        bw[t] = 0.0
+        if weighted:
+            bk[t] = 0.0
+    return nb
+
+
+@njit(cache=True, nogil=True)
 def heading_sums3(s, wv, wk, box, radius, grid, start, brute, runs, out, out_w):
     """``w_i`` (into ``out``, (3, N)) and, when ``wk`` is not empty, ``W_i`` (``out_w``).
 
@@ -366,49 +427,8 @@ def heading_sums3(s, wv, wk, box, radius, grid, start, brute, runs, out, out_w):
             base = (cz * my + cy) * mx
             if start[base] == start[base + mx]:
                 continue
-            nrow = 0
-            for dz in range(-1, 2):
-                rz, oz = _wrap(cz + dz, mz, box)
-                if rz < 0:
-                    continue
-                for dy in range(-1, 2):
-                    ry, oy = _wrap(cy + dy, my, box)
-                    if ry < 0:
-                        continue
-                    rows[nrow] = (rz * my + ry) * mx
-                    shy[nrow] = oy
-                    shz[nrow] = oz
-                    nrow += 1
-            nb = 0
-            for e in range(mx + 2):
-                col[e] = nb
-                cx, ox = _wrap(e - 1, mx, box)
-                if cx < 0:
-                    continue
-                for k in range(nrow):
-                    c = rows[k] + cx
-                    oy = shy[k]
-                    oz = shz[k]
-                    for q in range(start[c], start[c + 1]):
-                        bx[nb] = x[q] + ox
-                        by[nb] = y[q] + oy
-                        bz[nb] = z[q] + oz
-                        bu[nb] = wv[0, q]
-                        bv[nb] = wv[1, q]
-                        bw[nb] = wv[2, q]
-                        if weighted:
-                            bk[nb] = wk[q]
-                        nb += 1
-            col[mx + 2] = nb
-            for t in range(nb, nb + PAD):
-                bx[t] = np.inf
-                by[t] = np.inf
-                bz[t] = np.inf
-                bu[t] = 0.0
-                bv[t] = 0.0
-                bw[t] = 0.0
-                if weighted:
-                    bk[t] = 0.0
+            _fill_band3(cy, cz, (mx, my, mz), box, start, (x, y, z, wv, wk),
+                        (bx, by, bz, bu, bv, bw, bk), col, rows, shy, shz)  # fmt: skip
             for cx in range(mx):
                 p0 = start[base + cx]
                 p1 = start[base + cx + 1]
@@ -940,45 +960,8 @@ def flight_sums3(s, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
             base = (cz * my + cy) * mx
             if start[base] == start[base + mx]:
                 continue
-            nrow = 0
-            for dz in range(-1, 2):
-                rz, oz = _wrap(cz + dz, mz, box)
-                if rz < 0:
-                    continue
-                for dy in range(-1, 2):
-                    ry, oy = _wrap(cy + dy, my, box)
-                    if ry < 0:
-                        continue
-                    rows[nrow] = (rz * my + ry) * mx
-                    shy[nrow] = oy
-                    shz[nrow] = oz
-                    nrow += 1
-            nb = 0
-            for e in range(mx + 2):
-                col[e] = nb
-                cx, ox = _wrap(e - 1, mx, box)
-                if cx < 0:
-                    continue
-                for k in range(nrow):
-                    c = rows[k] + cx
-                    oy = shy[k]
-                    oz = shz[k]
-                    for q in range(start[c], start[c + 1]):
-                        bx[nb] = x[q] + ox
-                        by[nb] = y[q] + oy
-                        bz[nb] = z[q] + oz
-                        bu[nb] = wv[0, q]
-                        bv[nb] = wv[1, q]
-                        bw[nb] = wv[2, q]
-                        nb += 1
-            col[mx + 2] = nb
-            for t in range(nb, nb + PAD):
-                bx[t] = np.inf
-                by[t] = np.inf
-                bz[t] = np.inf
-                bu[t] = 0.0
-                bv[t] = 0.0
-                bw[t] = 0.0
+            _fill_band3(cy, cz, (mx, my, mz), box, start, (x, y, z, wv, wv[0, :0]),
+                        (bx, by, bz, bu, bv, bw, bw[:0]), col, rows, shy, shz)  # fmt: skip
             for cx in range(mx):
                 p0 = start[base + cx]
                 p1 = start[base + cx + 1]
