@@ -1050,6 +1050,17 @@ def check_radio(params: FlockingParams, max_steps: int) -> None:
         raise ValueError(f"delay: got {params.delay}, must be <= max_steps ({max_steps})")
 
 
+def _measures(params: FlockingParams, scenario: Scenario, run: RunParams) -> tuple[Any, ...]:
+    """The engine's ``measures`` buffers of a flight (2D or 3D): ``deg, phi, counts,
+    waypoint, track, mean_distance, closest, totals``, one row a step 0 .. max_steps."""
+    m = len(scenario.obstacles)
+    k_cap = run.max_steps + 1
+    series = k_cap if run.record_series else 0
+    return (np.zeros(series), np.zeros(series), np.zeros((k_cap, params.hops + 1), np.int64),
+            np.zeros(k_cap, np.int64), np.zeros(k_cap), np.zeros((k_cap, m)), np.zeros(m),
+            np.zeros(3))  # fmt: skip
+
+
 def fly(
     params: FlockingParams,
     scenario: Scenario,
@@ -1090,17 +1101,10 @@ def fly(
             raise ValueError(f"state: target must be < {len(wp)}, the path's waypoints")
     else:
         wp, closed, heading = np.zeros((0, 2)), False, path.heading
-    m = len(scenario.obstacles)
     k_cap = run.max_steps + 1
-    series = k_cap if run.record_series else 0
-    deg = np.zeros(series)
-    phi = np.zeros(series)
-    counts = np.zeros((k_cap, params.hops + 1), np.int64)
-    waypoint = np.zeros(k_cap, np.int64)
-    track = np.zeros(k_cap)
-    mean_distance = np.zeros((k_cap, m))
-    closest = np.zeros(m)
-    totals = np.zeros(3)
+    deg, phi, counts, waypoint, track, mean_distance, closest, totals = _measures(
+        params, scenario, run
+    )
     snaps = Recording.buffers(run.max_steps, run.record_every, n)
     coefficients = np.array(
         [params.c_align, params.alignment_radius, params.c_rep, params.r_rep, params.c_att,
@@ -1181,17 +1185,9 @@ def fly3(
         wp, closed, heading = np.zeros((0, 3)), False, np.array(path.vector)
         demanded[:] = heading
         reference = heading.copy()
-    m = len(scenario.obstacles)
-    k_cap = run.max_steps + 1
-    series = k_cap if run.record_series else 0
-    deg = np.zeros(series)
-    phi = np.zeros(series)
-    counts = np.zeros((k_cap, params.hops + 1), np.int64)
-    waypoint = np.zeros(k_cap, np.int64)
-    track = np.zeros(k_cap)
-    mean_distance = np.zeros((k_cap, m))
-    closest = np.zeros(m)
-    totals = np.zeros(3)
+    deg, phi, counts, waypoint, track, mean_distance, closest, totals = _measures(
+        params, scenario, run
+    )
     following = np.zeros(n, np.bool_)
     coefficients = np.array(
         [params.c_align, params.alignment_radius, params.c_rep, params.r_rep, params.c_att,
