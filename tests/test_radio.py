@@ -80,7 +80,8 @@ def test_a_radio_that_changes_nothing_flies_the_ideal_flight():
 def test_sensing_noise_zero_is_no_sensing_noise_bit_for_bit():
     scenario = replace(navigation_scenario(), max_steps=200)
     lossy = FlockingParams(p_loss=0.25, delay=1)
-    explicit = replace(lossy, sigma_pos=0.0, sigma_heading=0.0)
+    # (sigma 0 is the default, so the noisy branch is run with noise that vanishes in rounding)
+    explicit = replace(lossy, sigma_pos=1e-300, sigma_heading=1e-300)
     _same(_run(lossy, scenario, 200), _run(explicit, scenario, 200))
     # ... and the radio's key leaves the flight's own stream alone: with every
     # message lost from the start nobody hears anyone in either flight.

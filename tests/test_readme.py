@@ -59,6 +59,11 @@ def test_shell_examples_run_in_order(tmp_path):
     assert (tmp_path / "runs" / "align.gif").stat().st_size > 10_000
     assert (tmp_path / "results" / "report.md").exists()
     assert len(pd.read_parquet(tmp_path / "runs" / "kalpha")) == 8 * 20
+    # The blocks beyond the paper: the viewer, steady states, hops, tune, radio, 3D.
+    for written in ("r.html", "phi.png", "hops.png"):
+        assert (tmp_path / "runs" / written).stat().st_size > 1_000, written
+    for line in ("best - default", "radio            ", "flocknav align: wvem  3D"):
+        assert line in output, line
     # Run from a checkout, the examples leave nothing that git would pick up.
     ignored = [p.strip().strip("/") for p in (ROOT / ".gitignore").read_text().splitlines()]
     for written in tmp_path.iterdir():

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from flocknav import setups, sweeps
+from flocknav import sweeps
 from flocknav.cli import app
 from flocknav.params import parse_weights
 from flocknav.tune import (
@@ -37,7 +37,6 @@ pytest.importorskip("optuna")
 
 runner = CliRunner()
 TINY = {"agents": 30, "max_steps": 400}  # a few ms a trial
-HAS_HOPS = "hops" in setups.KEYS["align"]
 
 
 def bowl(values):
@@ -230,7 +229,6 @@ def test_the_space_passes_hop_weights_as_a_string_of_repr_floats():
         HopRatios(2, 1.0, 5.0)
 
 
-@pytest.mark.skipif(not HAS_HOPS, reason="the hop-count hierarchy is not in the set-ups yet")
 def test_hop_weights_tune_end_to_end():
     space = parse_params("align", "hop_weights=1.1:10", {"hops": 2})
     assert space.hop == HopRatios(2, 1.1, 10.0)

@@ -144,3 +144,16 @@ def layer_styles(
         styles[h + 1] = (name, colours[1] if h == 1 else _HOP_PALETTE[(h - 2) % len(_HOP_PALETTE)])
     styles[hops + 1] = ("gamma" if hops == 2 else f"hop {hops}+", colours[2])
     return styles
+
+
+def standard_error(values: np.ndarray) -> float:
+    """std(ddof = 1) / sqrt(n) of ``values``: the standard error of their mean (NaN for
+    fewer than two).
+
+    >>> standard_error(np.array([1.0, 3.0]))
+    1.0
+    """
+    v = np.asarray(values, dtype=float)
+    if v.size < 2:
+        return math.nan
+    return float(v.std(ddof=1) / math.sqrt(v.size))

@@ -877,7 +877,7 @@ def run_flight(
     dis = tuple(float(v) for v in mean_distance[max(0, end - scenario.t_dis) : end].mean(axis=0))
     recording = Recording.from_buffers(snaps, run.record_every, last, flags=True)
     steps = np.arange(end)
-    alive = n - ((fail_step >= 0)[None, :] & (fail_step[None, :] <= steps[:, None])).sum(axis=1)
+    alive = n - np.searchsorted(np.sort(fail_step[fail_step >= 0]), steps, side="right")
     swarm = extra["swarm"]
     sent, lost = (None if a is None else a[:end] for a in extra["radio"])
     series = FlightSeries(
@@ -1241,10 +1241,8 @@ class Flights:
             "failed_collisions": sum(r.failed_collisions for r in self.results),
             "messages_delivered": sum(r.messages_delivered for r in self.results),
             "messages_lost": sum(r.messages_lost for r in self.results),
-            "cohesion_mean": float(np.nanmean([r.cohesion for r in self.results]))
-            if any(np.isfinite(r.cohesion) for r in self.results) else math.nan,
-            "connectivity_mean": float(np.nanmean([r.connectivity for r in self.results]))
-            if any(np.isfinite(r.connectivity) for r in self.results) else math.nan,
+            "cohesion_mean": _mean(np.array([r.cohesion for r in self.results])),
+            "connectivity_mean": _mean(np.array([r.connectivity for r in self.results])),
         }  # fmt: skip
         if self.scenario.obstacles:
             out["dis_mean"] = float(np.mean([r.dis[0] for r in self.results]))

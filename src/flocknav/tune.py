@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flocknav import options
+from flocknav.metrics import standard_error
 from flocknav.params import check_int
 from flocknav.setups import KEYS, build, check_keys
 
@@ -482,13 +483,7 @@ class Evaluation:
     @classmethod
     def of(cls, values: np.ndarray, objective: Objective) -> Evaluation:
         values = np.asarray(values, dtype=float)
-        return cls(objective.score(values), _stderr(values), tuple(values.tolist()))
-
-
-def _stderr(values: np.ndarray) -> float:
-    if len(values) < 2:
-        return math.nan
-    return float(np.std(values, ddof=1) / math.sqrt(len(values)))
+        return cls(objective.score(values), standard_error(values), tuple(values.tolist()))
 
 
 @dataclass(frozen=True, eq=False)
@@ -544,7 +539,9 @@ def make_sampler(name: str, seed: int) -> Any:
 
 def _sampler_seed(seed: int, k: int) -> int:
     """The sampler seed of the k-th draw: a pure function of (seed, k)."""
-    return int(np.random.SeedSequence(seed, spawn_key=(k,)).generate_state(1)[0])
+    from flocknav.simulate import trial_seed
+
+    return int(trial_seed(seed, k).generate_state(1)[0])
 
 
 def _plain_json(value: Any) -> Any:
@@ -648,15 +645,11 @@ def optimise(
         study._storage.set_trial_user_attr(stale._trial_id, "interrupted", True)
         study.tell(stale.number, state=fail)
 
-    def best() -> float | None:
-        done = completed(study)
-        return float(study.best_value) if done else None
-
     while True:
         trials = study.get_trials(deepcopy=False)
         done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
         if progress:
-            progress(min(done, budget), budget, best())
+            progress(min(done, budget), budget, float(study.best_value) if done else None)
         if done >= budget:
             return study
         if failures >= MAX_FAILURES:
@@ -889,7 +882,6 @@ def tune(
     study = open_study(
         storage, study_spec(kind, fixed, space, goal, trials, seed, sampler), goal.direction
     )
-    count = 1
     pool = None
     if executor is None:
         count = plan_workers(workers, trials)[0]
@@ -933,7 +925,7 @@ def tune(
         default_objective=float(baseline.get("objective", nan)),
         default_stderr=float(baseline.get("stderr", nan)),
         difference=float(best.value) - float(baseline.get("objective", nan)),
-        difference_stderr=_stderr(ours - theirs),
+        difference_stderr=standard_error(ours - theirs),
         default_error=baseline.get("error", ""),
         trials=trials,
         seed=seed,

@@ -27,13 +27,13 @@ their standard error.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flocknav.experiments.common import Outcome, Settings, paper_params, run_points
+from flocknav.metrics import standard_error
 from flocknav.params import MAX_INT, RunParams, parse_weights
 
 if TYPE_CHECKING:
@@ -68,9 +68,7 @@ def _tune(kind: str, fixed: dict[str, Any], objective: str, plan: dict[str, Any]
 
 def _stats(values: np.ndarray) -> dict[str, float]:
     """Mean and standard error (NaN for one value)."""
-    n = values.size
-    sem = float(values.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
-    return {"mean": float(values.mean()), "sem": sem}
+    return {"mean": float(values.mean()), "sem": standard_error(values)}
 
 
 def _paired(ours: np.ndarray, theirs: np.ndarray) -> tuple[float, float]:

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flocknav.experiments.common import Outcome, Settings
+from flocknav.metrics import standard_error
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -78,7 +79,7 @@ def _point(frame: pd.DataFrame, columns: tuple[str, ...]) -> dict[str, Any]:
     for c in columns:
         v = frame[c].to_numpy(dtype=float)
         out[c] = float(v.mean())
-        out[f"{c}_sem"] = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
+        out[f"{c}_sem"] = standard_error(v)
     return out
 
 

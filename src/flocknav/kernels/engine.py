@@ -616,9 +616,8 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                 w = weights[layer[p]]
                 wu[p] = w * u[p]
                 wv[p] = w * v[p]
-            if vectorial:
-                for p in range(n):
-                    w_self[p] = weights[layer[p]]
+                if vectorial:
+                    w_self[p] = w
             synchronous_sums(st, wu, wv, w_self, box, radius, grid, start, brute, (nu, nv, nw))
             if include_self:
                 for p in range(n):

@@ -24,7 +24,7 @@ from numba import njit
 
 from flocknav.kernels.grid import block_runs, cell_index, grid_shape, minimum_image
 from flocknav.kernels.obstacles import point_segment
-from flocknav.kernels.stages import PAD, X, Y, fill_band
+from flocknav.kernels.stages import PAD, X, Y, fill_band, turn
 
 
 @njit(cache=True, nogil=True)
@@ -660,10 +660,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                     hv = rv[src, j]
                     if sigma_heading > 0.0:
                         z3, _ = _gaussians(_chain(hk, j), 3)
-                        dt = sigma_heading * z3
-                        cd = math.cos(dt)
-                        sd = math.sin(dt)
-                        hu, hv = hu * cd - hv * sd, hu * sd + hv * cd
+                        hu, hv = turn(hu, hv, sigma_heading * z3)
                     w = weights[rcode[src, hops - 1, j]]
                     ca += w * hu
                     sa += w * hv
@@ -694,10 +691,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
             hv = rv[src, j]
             if sigma_heading > 0.0:
                 z3, _ = _gaussians(_chain(hk, j), 3)
-                dt = sigma_heading * z3
-                cd = math.cos(dt)
-                sd = math.sin(dt)
-                hu, hv = hu * cd - hv * sd, hu * sd + hv * cd
+                hu, hv = turn(hu, hv, sigma_heading * z3)
             w = total + t
             nj[w] = j
             ndx[w] = mdx[e]

@@ -27,17 +27,17 @@ from numba import njit
 # Cells are made a hair larger than the search radius, so that a rounding
 # error in the cell index can never put two drones within the radius two
 # cells apart.
-_CELL_MARGIN = 1.0 + 1e-9
+CELL_MARGIN = 1.0 + 1e-9
 # In the open plane a sparse flock would need a huge grid; cells grow instead
 # (any side >= cell_min is correct), so the grid has at most about this many
 # cells per drone.
-_MAX_CELLS_PER_DRONE = 4.0
+MAX_CELLS_PER_DRONE = 4.0
 # In the periodic box the grid is capped at this many cells per drone (and at
-# least _MIN_CELL_CAP cells), so a small radius or a large box cannot make the
+# least MIN_CELL_CAP cells), so a small radius or a large box cannot make the
 # grid, its memory or the per-step walk over its rows unbounded. The paper's
 # set-ups (at most 25 cells per drone, r = 0.1 in Figure 7) stay under the cap.
-_MAX_PERIODIC_CELLS_PER_DRONE = 64
-_MIN_CELL_CAP = 1 << 16
+MAX_PERIODIC_CELLS_PER_DRONE = 64
+MIN_CELL_CAP = 1 << 16
 
 
 @njit(cache=True, nogil=True)
@@ -71,11 +71,11 @@ def grid_shape(x, y, box, cell_min):
     """
     n = x.shape[0]
     if box > 0.0:
-        cap = math.sqrt(max(_MAX_PERIODIC_CELLS_PER_DRONE * n, _MIN_CELL_CAP))
-        m = max(int(min(box / (cell_min * _CELL_MARGIN), cap)), 1)
+        cap = math.sqrt(max(MAX_PERIODIC_CELLS_PER_DRONE * n, MIN_CELL_CAP))
+        m = max(int(min(box / (cell_min * CELL_MARGIN), cap)), 1)
         return m, m, box / m, 0.0, 0.0
     if n == 0:
-        return 1, 1, cell_min * _CELL_MARGIN, 0.0, 0.0
+        return 1, 1, cell_min * CELL_MARGIN, 0.0, 0.0
     x0 = x1 = x[0]
     y0 = y1 = y[0]
     for i in range(1, n):
@@ -83,11 +83,11 @@ def grid_shape(x, y, box, cell_min):
         x1 = max(x1, x[i])
         y0 = min(y0, y[i])
         y1 = max(y1, y[i])
-    side = math.sqrt(_MAX_CELLS_PER_DRONE * n) + 1.0
+    side = math.sqrt(MAX_CELLS_PER_DRONE * n) + 1.0
     # Halved extents cannot overflow to inf for coordinates near the float limit.
     wx = 0.5 * x1 - 0.5 * x0
     wy = 0.5 * y1 - 0.5 * y0
-    h = max(cell_min * _CELL_MARGIN, 2.0 * (wx / side), 2.0 * (wy / side))
+    h = max(cell_min * CELL_MARGIN, 2.0 * (wx / side), 2.0 * (wy / side))
     return int(min(wx / (0.5 * h), side)) + 1, int(min(wy / (0.5 * h), side)) + 1, h, x0, y0
 
 

@@ -40,7 +40,16 @@ import math
 import numpy as np
 from numba import njit
 
-from flocknav.kernels.grid import minimum_image, wrap_coordinate
+from flocknav.kernels.grid import (
+    CELL_MARGIN,
+    MAX_CELLS_PER_DRONE,
+    MAX_PERIODIC_CELLS_PER_DRONE,
+    MIN_CELL_CAP,
+    is_small_box,
+    minimum_image,
+    wrap_cell,
+    wrap_coordinate,
+)
 
 ANGULAR = 0
 VECTORIAL = 1
@@ -50,10 +59,6 @@ VECTORIAL_UNIT = 2
 X, Y, Z, EX, EY, EZ = 0, 1, 2, 3, 4, 5
 NROW = 6
 
-_CELL_MARGIN = 1.0 + 1e-9
-_MAX_CELLS_PER_DRONE = 4.0
-_MAX_PERIODIC_CELLS_PER_DRONE = 64
-_MIN_CELL_CAP = 1 << 16
 PAD = 8
 _TWO_PI = 2.0 * math.pi
 
@@ -63,11 +68,11 @@ def grid_shape3(s, box, cell_min):
     """The grid ``(mx, my, mz, h, x0, y0, z0)`` for the drones of state ``s``."""
     n = s.shape[1]
     if box > 0.0:
-        cap = max(_MAX_PERIODIC_CELLS_PER_DRONE * n, _MIN_CELL_CAP) ** (1.0 / 3.0)
-        m = max(int(min(box / (cell_min * _CELL_MARGIN), cap)), 1)
+        cap = max(MAX_PERIODIC_CELLS_PER_DRONE * n, MIN_CELL_CAP) ** (1.0 / 3.0)
+        m = max(int(min(box / (cell_min * CELL_MARGIN), cap)), 1)
         return m, m, m, box / m, 0.0, 0.0, 0.0
     if n == 0:
-        return 1, 1, 1, cell_min * _CELL_MARGIN, 0.0, 0.0, 0.0
+        return 1, 1, 1, cell_min * CELL_MARGIN, 0.0, 0.0, 0.0
     lo = np.empty(3)
     hi = np.empty(3)
     for a in range(3):
@@ -77,8 +82,8 @@ def grid_shape3(s, box, cell_min):
         for a in range(3):
             lo[a] = min(lo[a], s[a, i])
             hi[a] = max(hi[a], s[a, i])
-    side = (_MAX_CELLS_PER_DRONE * n) ** (1.0 / 3.0) + 1.0
-    h = cell_min * _CELL_MARGIN
+    side = (MAX_CELLS_PER_DRONE * n) ** (1.0 / 3.0) + 1.0
+    h = cell_min * CELL_MARGIN
     for a in range(3):
         h = max(h, 2.0 * ((0.5 * hi[a] - 0.5 * lo[a]) / side))
     ms = np.empty(3, np.int64)
@@ -121,19 +126,6 @@ def resort3(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
 
 
 @njit(cache=True, nogil=True)
-def _wrap(c, m, box):
-    """Cell row ``c`` of ``m`` as ``(index, shift)``; index -1 off an open edge."""
-    if box > 0.0:
-        if c < 0:
-            return c + m, -box
-        if c >= m:
-            return c - m, box
-    elif c < 0 or c >= m:
-        return -1, 0.0
-    return c, 0.0
-
-
-@njit(cache=True, nogil=True)
 def block_runs3(c, grid, box, start, lo, hi, sh):
     """The runs of sorted drones in the 3 x 3 x 3 block of cells around cell ``c``.
 
@@ -149,11 +141,11 @@ def block_runs3(c, grid, box, start, lo, hi, sh):
     cz = c // (mx * my)
     nr = 0
     for dz in range(-1, 2):
-        rz, shz = _wrap(cz + dz, mz, box)
+        rz, shz = wrap_cell(cz + dz, mz, box)
         if rz < 0:
             continue
         for dy in range(-1, 2):
-            ry, shy = _wrap(cy + dy, my, box)
+            ry, shy = wrap_cell(cy + dy, my, box)
             if ry < 0:
                 continue
             row = (rz * my + ry) * mx
@@ -168,7 +160,7 @@ def block_runs3(c, grid, box, start, lo, hi, sh):
                 nr += 1
                 continue
             for dx in range(-1, 2):
-                rx, shx = _wrap(cx + dx, mx, box)
+                rx, shx = wrap_cell(cx + dx, mx, box)
                 lo[nr] = start[row + rx]
                 hi[nr] = start[row + rx + 1]
                 sh[nr, 0] = shx
@@ -323,11 +315,11 @@ def _fill_band3(cy, cz, grid, box, start, src, band, col, rows, shy, shz):
     weighted = wk.shape[0] > 0
     nrow = 0
     for dz in range(-1, 2):
-        rz, oz = _wrap(cz + dz, mz, box)
+        rz, oz = wrap_cell(cz + dz, mz, box)
         if rz < 0:
             continue
         for dy in range(-1, 2):
-            ry, oy = _wrap(cy + dy, my, box)
+            ry, oy = wrap_cell(cy + dy, my, box)
             if ry < 0:
                 continue
             rows[nrow] = (rz * my + ry) * mx
@@ -337,7 +329,7 @@ def _fill_band3(cy, cz, grid, box, start, src, band, col, rows, shy, shz):
     nb = 0
     for e in range(mx + 2):
         col[e] = nb
-        cx, ox = _wrap(e - 1, mx, box)
+        cx, ox = wrap_cell(e - 1, mx, box)
         if cx < 0:
             continue
         for k in range(nrow):
@@ -368,7 +360,7 @@ def _fill_band3(cy, cz, grid, box, start, src, band, col, rows, shy, shz):
 
 
 @njit(cache=True, nogil=True)
-def heading_sums3(s, wv, wk, box, radius, grid, start, brute, runs, out, out_w):
+def heading_sums3(s, wv, wk, box, radius, grid, start, brute, out, out_w):
     """``w_i`` (into ``out``, (3, N)) and, when ``wk`` is not empty, ``W_i`` (``out_w``).
 
     ``wv`` (3, N): the weighted unit headings by sorted position; ``wk``: the
@@ -631,7 +623,7 @@ def run3(drones, model, control, rng, measures, snapshots):
     while True:
         # 1. Cells.
         grid = grid_shape3(st, box, radius)
-        brute = box > 0.0 and grid[0] < 3
+        brute = is_small_box(grid[0], box)
         if not brute:
             ncell = grid[0] * grid[1] * grid[2]
             if start.shape[0] < ncell + 1:
@@ -689,7 +681,7 @@ def run3(drones, model, control, rng, measures, snapshots):
             wv[2, p] = w * st[EZ, p]
             if vectorial:
                 wk[p] = w
-        heading_sums3(st, wv, wk, box, radius, grid, start, brute, runs, out, out_w)
+        heading_sums3(st, wv, wk, box, radius, grid, start, brute, out, out_w)
         # 7. Move.
         for p in range(n):
             i = ids[p]
@@ -1088,12 +1080,11 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
     k_first = 0
     k_con = -1
     k = 0
-    grid = grid_shape3(st, box, reach)
-    brute = False
+    cap = min(speed, v_max)
     while True:
         # 1. Cells.
         grid = grid_shape3(st, box, reach)
-        brute = box > 0.0 and grid[0] < 3
+        brute = is_small_box(grid[0], box)
         if not brute:
             ncell = grid[0] * grid[1] * grid[2]
             if start.shape[0] < ncell + 1:
@@ -1223,7 +1214,6 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
                 draws[i, 0] = rng.uniform(c_lo, 1.0)
                 draws[i, 1] = rng.uniform(0.0, _TWO_PI)
         # 8. Velocity, 9. move.
-        cap = min(speed, v_max)
         for p in range(n):
             i = ids[p]
             c = draws[i, 0]
@@ -1279,7 +1269,7 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
     # The followers: the informed drones' connected component of the final state.
     if following.shape[0] > 0:
         grid = grid_shape3(st, box, radius)
-        brute = box > 0.0 and grid[0] < 3
+        brute = is_small_box(grid[0], box)
         if not brute:
             ncell = grid[0] * grid[1] * grid[2]
             if start.shape[0] < ncell + 1:
