@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 from flocknav import RunParams, control, trial_seed
 from flocknav.cli import app
 from flocknav.control import arrives, link_uniform
-from flocknav.kernels import flocking
+from flocknav.kernels import radio as kradio
 from flocknav.navigation import (
     FlockingParams,
     Scenario,
@@ -184,7 +184,7 @@ def test_the_hash_is_the_controllers_bit_for_bit():
         key = int(rng.integers(0, 2**63)) * 2 + int(rng.integers(0, 2))
         args = (int(rng.integers(0, 10**6)), int(rng.integers(0, 10**5)),
                 int(rng.integers(0, 10**5)), int(rng.integers(0, 5)))  # fmt: skip
-        assert flocking.link_uniform(np.uint64(key), *args) == link_uniform(key, *args)
+        assert kradio.link_uniform(np.uint64(key), *args) == link_uniform(key, *args)
 
 
 def test_the_sensing_noise_is_gaussian():
@@ -195,13 +195,13 @@ def test_the_sensing_noise_is_gaussian():
     for i, j, s in ((0, 1, 1), (7, 3, 3), (59, 58, 1)):  # the engine's, to the last bit
         h = np.uint64(key)
         for value in (5, i, j):
-            h = np.uint64(flocking._chain(h, value))
-        assert flocking._gaussians(h, s) == control._gaussians(key, 5, i, j, s)
+            h = np.uint64(kradio._chain(h, value))
+        assert kradio._gaussians(h, s) == control._gaussians(key, 5, i, j, s)
     x, y, h = z[0::2, 0], z[0::2, 1], z[1::2, 0]
     for sample in (x, y, h):
         assert stats.kstest(sample, "norm").pvalue > 1e-3
     assert abs(np.corrcoef(x, y)[0, 1]) < 0.05
-    assert np.abs(z).max() <= flocking.NOISE_BOUND
+    assert np.abs(z).max() <= kradio.NOISE_BOUND
 
 
 def test_sensing_noise_reaches_the_flight():

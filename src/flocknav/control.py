@@ -536,7 +536,7 @@ def link_uniform(key: int, step: int, receiver: int, sender: int, stream: int) -
     ``key``: the flight's (:func:`flocknav.navigation.radio_key`); ``step``:
     the step the message is received at; ``stream``: 0 the loss draw, 1 and
     2 the position noise, 3 and 4 the heading noise. It is the engine's
-    function (``kernels.flocking.link_uniform``), bit for bit.
+    function (``kernels.radio.link_uniform``), bit for bit.
     """
     h = _chain(_chain(_chain(_chain(key & _MASK, step), receiver), sender), stream)
     return _uniform(h)

@@ -49,7 +49,7 @@ them: the plain flight is the one above, bit for bit and as fast. Given:
   graph, and the closest live pair within reach;
 * **radio** (docs/realworld.md section 5): every drone knows of the others
   only through their broadcasts. Stage 4 becomes
-  :func:`~flocknav.kernels.flocking.radio_receive`: the step's broadcasts
+  :func:`~flocknav.kernels.radio.radio_receive`: the step's broadcasts
   (position, heading, layer code of every round) go into a ring buffer of
   the last ``delay + 1`` steps by label, and each live drone receives the
   messages of step k - delay (none before step ``delay``), each lost when a
@@ -60,7 +60,7 @@ them: the plain flight is the one above, bit for bit and as fast. Given:
   rounds over the kept messages (round r from the senders' round r - 1 of
   step k - delay), each drone's own. In stage 5 the alignment, repulsion and
   attraction sums come from the kept messages
-  (:func:`~flocknav.kernels.flocking.radio_sums`; with a delay, taken in
+  (:func:`~flocknav.kernels.radio.radio_sums`; with a delay, taken in
   stage 4 already, message by message as they are kept), each weighted by
   the layer its sender broadcast; the pair pass of stage 5 then counts the
   pair statistics alone (collisions, the closest pair: physical). No draw
@@ -98,13 +98,11 @@ from flocknav.kernels.flocking import (
     cross_track,
     largest_component,
     live_cohesion,
-    radio_receive,
-    radio_sums,
-    radio_work,
     wreck_pairs,
 )
 from flocknav.kernels.grid import grid_shape, is_small_box, minimum_image, wrap_coordinate
 from flocknav.kernels.obstacles import avoidance_heading, crosses, signed_distance
+from flocknav.kernels.radio import radio_receive, radio_sums, radio_work
 from flocknav.kernels.stages import (
     NROW,
     TH,
