@@ -48,6 +48,7 @@ def test_every_module_registers_its_experiments():
         "3d-table1",
         "3d-radius",
         "3d-avoid",
+        "3d-kbeta",
     ]
 
 

@@ -44,6 +44,7 @@ EXPERIMENTS: dict[str, Callable[[Settings], Outcome]] = {
     "3d-table1": three_d.run_3d_table1,
     "3d-radius": three_d.run_3d_radius,
     "3d-avoid": three_d.run_3d_avoid,
+    "3d-kbeta": three_d.run_3d_kbeta,
 }
 
 

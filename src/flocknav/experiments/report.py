@@ -13,7 +13,7 @@ from flocknav.files import atomic
 
 # The experiments beyond the paper (flocknav.experiments.classic and .hierarchy).
 CLASSIC = ("vicsek1995", "chate2004")
-BEYOND = (*CLASSIC, "hierarchy", "robustness", "3d-table1", "3d-radius", "3d-avoid")
+BEYOND = (*CLASSIC, "hierarchy", "robustness", "3d-table1", "3d-radius", "3d-avoid", "3d-kbeta")
 
 TITLES = {
     "table1": "Table 1 - model comparison (section 4.1)",
@@ -32,6 +32,7 @@ TITLES = {
     "3d-table1": "Beyond the paper: Table 1 in three dimensions (docs/3d.md)",
     "3d-radius": "Beyond the paper: Figure 8 in three dimensions (docs/3d.md)",
     "3d-avoid": "Beyond the paper: a building in the way, in three dimensions (docs/3d.md)",
+    "3d-kbeta": "Beyond the paper: does k_beta still matter in three dimensions? (docs/3d.md)",
 }
 
 
@@ -170,6 +171,8 @@ def _highlights(name: str, s: Any) -> list[str]:
         return lines
     if name == "3d-table1":
         return _table1_3d(s)
+    if name == "3d-kbeta":
+        return _kbeta_3d(s)
     if name == "3d-radius":
         return [
             f"In the cube (N = 201, L = {s['box']:g}, rho3 = 3.0766), the optimal radius is "
@@ -337,6 +340,34 @@ def _table1_3d(rows: list[dict[str, Any]]) -> list[str]:
         "model; the 3D cube is smaller in side (L = (N / rho3)^(1/3)), so information has "
         "fewer hops to cross.",
     ]
+    return lines
+
+
+def _kbeta_3d(s: dict[str, Any]) -> list[str]:
+    lines = [
+        f"WVEM at N = {s['agents']} with k_alpha = {s['k_alpha']:g} and k_gamma = "
+        f"{s['k_gamma']:g}, k_beta swept; {s['trials']} trials a point, runs capped at "
+        f"{s['max_steps']} steps (a censored run counts as {s['max_steps']} in the means)."
+    ]
+    for d in (2, 3):
+        v = s[f"{d}d"]
+        shown = ", ".join(f"{r['k_beta']:g}: {r['mean_capped']:.1f}" for r in v["points"])
+        gain = v["gain_over_k_beta_1"]
+        lines.append(
+            f"{d}D: mean k_con by k_beta {shown}. The best is k_beta = {v['optimum']:g} "
+            f"({v['optimum_mean']:.1f})"
+            + ("" if gain is None else f", {100 * gain:.0f} % faster than k_beta = 1 (beta "
+               "drones weighted as gamma ones)")
+            + f"; the slowest point takes {v['spread']:.1f}x the best."
+        )  # fmt: skip
+    g2, g3 = s["2d"]["gain_over_k_beta_1"], s["3d"]["gain_over_k_beta_1"]
+    if g2 is not None and g3 is not None:
+        lines.append(
+            f"What changes from 2D: an own weight for the beta layer saves {100 * g3:.0f} % "
+            f"of the convergence time in 3D against {100 * g2:.0f} % in 2D"
+            + (", so k_beta still matters in 3D." if g3 >= 0.1 else
+               ", so in 3D k_beta matters little.")
+        )  # fmt: skip
     return lines
 
 

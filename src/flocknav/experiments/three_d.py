@@ -184,3 +184,51 @@ def run_3d_avoid(settings: Settings) -> Outcome:
                  "against its 2D twin (a disc)")  # fmt: skip
     fig.tight_layout()
     return Outcome("3d-avoid", pd.concat(frames, ignore_index=True), summary, fig)
+
+
+# 3d-kbeta: does k_beta still matter in 3D? k_alpha = 10 and k_gamma = 1 (the paper's WVEM),
+# k_beta swept, at N = 201 in the plane (L = 7) and in the cube (rho3), the same trials each.
+K_BETAS = (0.5, 1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 20.0)
+K_BETAS_QUICK = (1.0, 5.0, 20.0)
+KBETA_MAX_STEPS = 5000  # k_beta >> k_alpha barely converges (Figure 6): cap the cost
+
+
+def run_3d_kbeta(settings: Settings) -> Outcome:
+    """WVEM's mean k_con against k_beta (k_alpha = 10, k_gamma = 1) in 2D and in 3D."""
+    import matplotlib.pyplot as plt
+
+    from flocknav.plots import sweep
+
+    values = K_BETAS_QUICK if settings.quick else K_BETAS
+    trials = settings.count(100, 6)
+    boxes = {2: 7.0, 3: side(201, dim=3)}
+    labels = [{"dim_value": d, "k_beta_value": b} for d in boxes for b in values]
+    points = [paper_params(k_beta=lab["k_beta_value"], box=boxes[lab["dim_value"]],
+                           dim=lab["dim_value"]) for lab in labels]  # fmt: skip
+    frame = run_points(points, RunParams(max_steps=KBETA_MAX_STEPS), trials, settings, labels)
+    rows = point_summaries(frame, ["dim", "k_beta"])
+    arrays = k_con_arrays(frame)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    summary: dict[str, Any] = {"k_alpha": 10.0, "k_gamma": 1.0, "agents": 201, "trials": trials,
+                               "max_steps": KBETA_MAX_STEPS, "boxes": boxes}  # fmt: skip
+    for d in boxes:
+        idx = [j for j, lab in enumerate(labels) if lab["dim_value"] == d]
+        sweep(list(values), [arrays[j] for j in idx], label=f"{d}D (L = {boxes[d]:g})",
+              xlabel="k_beta (k_alpha = 10, k_gamma = 1)", ax=ax)  # fmt: skip
+        mine = [r for r in rows if r["dim"] == d]
+        best = min(mine, key=lambda r: r["mean_capped"])
+        flat = next((r for r in mine if r["k_beta"] == 1.0), None)  # beta weighted as gamma
+        summary[f"{d}d"] = {
+            "points": mine,
+            "optimum": best["k_beta"],
+            "optimum_mean": best["mean_capped"],
+            "k_beta_1_mean": None if flat is None else flat["mean_capped"],
+            "gain_over_k_beta_1": None if flat is None
+            else 1.0 - best["mean_capped"] / flat["mean_capped"],
+            "spread": max(r["mean_capped"] for r in mine) / best["mean_capped"],
+        }  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_title("Does k_beta still matter in 3D? WVEM, N = 201")
+    ax.legend(fontsize="small")
+    summary["mean_rule"] = f"mean k_con with runs censored at {KBETA_MAX_STEPS} counted as such"
+    return Outcome("3d-kbeta", frame, summary, fig)
