@@ -122,7 +122,7 @@ def hop_oracle_step(x, y, theta, alpha, demanded, box, radius, speed, weights, d
     return xn, yn, new
 
 
-@pytest.mark.parametrize("hops", [1, 3, 5])
+@pytest.mark.parametrize("hops", [1, 2, 3, 5])
 @pytest.mark.parametrize("box", [0.0, 6.0])
 def test_one_step_matches_the_oracle(hops, box):
     rng = np.random.default_rng(hops)
@@ -141,7 +141,12 @@ def test_one_step_matches_the_oracle(hops, box):
 
 
 def test_two_hops_are_wvem_bit_for_bit():
-    """H = 2 with weights (k_alpha, k_beta, k_gamma) is WVEM: every number equal."""
+    """H = 2 with weights (k_alpha, k_beta, k_gamma) is WVEM: every number equal.
+
+    Both routes run the same layer stage, so this checks the parameters'
+    plumbing (hop_weights against k_*); the stage itself is checked against
+    the oracle (H = 2 in test_one_step_matches_the_oracle) and the goldens.
+    """
     wvem = AlignmentParams(agents=201, noise=0.3, k_alpha=12.0, k_beta=4.0, k_gamma=1.5)
     hop = replace(wvem, k_alpha=10.0, k_beta=5.0, k_gamma=1.0, hop_weights=(12.0, 4.0, 1.5))
     run = RunParams(max_steps=800, record_series=True, record_every=7)
@@ -161,6 +166,7 @@ def test_two_hops_are_wvem_bit_for_bit():
 
 @pytest.mark.parametrize("scenario", [navigation_scenario, avoidance_scenario])
 def test_two_hop_flights_are_wvem_bit_for_bit(scenario):
+    """The flights' plumbing of hop_weights, as for alignment above."""
     wvem = FlockingParams()
     hop = replace(wvem, hop_weights=(wvem.k_alpha, wvem.k_beta, wvem.k_gamma))
     for trial in range(2):
