@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -216,3 +217,105 @@ def test_patience_longer_than_the_run_is_pointed_out():
 def test_version():
     result = invoke("--version")
     assert result.exit_code == 0 and result.stdout.strip() == "flocknav 0.1.0"
+
+
+# --- numbers are written in ASCII digits, integers without a point --------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["align", "--hops", "2.0"], "hops: got '2.0', must be an integer"),
+        (["navigate", "--hops", "3.0"], "hops: got '3.0', must be an integer"),
+        (["order", "--hops", "2.0"], "hops: got '2.0', must be an integer"),
+        (["align", "--agents", "1_000"], "agents: got '1_000', must be an integer"),
+        (["align", "--trials", "\uff13"], "trials: got '\uff13', must be an integer"),
+        (["align", "--noise", "1_0"], "noise: got '1_0', must be a number"),
+        (["avoid", "--wall", "\uff11\uff13"], "wall: got '\uff11\uff13', must be a number"),
+        (["order", "--noise", "0,\uff11"], "noise: got '0,\uff11', must be numbers"),
+        (["align", "--hops", "3", "--hop-weights", "\uff120,10,5,1"], "hop_weights: got '"),
+        (["align", "--hops", "3", "--hop-weights", "2_0,10,5,1"], "hop_weights: got '2_0"),
+        (["animate", "x.nc", "-o", "x.gif", "--stride", "2.0"], "stride: got '2.0'"),
+        (["view", "x.nc", "-o", "x.html", "--max-size", "1_0"], "max_size: got '1_0'"),
+        (["tune", "--params", "k_beta", "--budget", "2.0"], "budget: got '2.0'"),
+        (["tune", "--params", "k_beta", "--set", "hops=2.0"], "hops: got '2.0', must be an"),
+        (["tune", "--params", "k_beta", "--set", "k_alpha=1_0"], "k_alpha: got '1_0', must be"),
+        (["tune", "--params", "k_beta=1_0:20"], "k_beta: got bound '1_0', must be a number"),
+    ],
+)
+def test_numbers_that_are_no_plain_ascii_numbers_are_refused_in_one_line(args, message):
+    result = invoke(*args)
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {message}"), result.stderr
+
+
+def test_the_cli_and_the_parameters_refuse_the_same_hops():
+    from flocknav.params import AlignmentParams, parse_integer, parse_real, parse_weights
+
+    with pytest.raises(ValueError, match=r"hops: got 2\.0"):
+        AlignmentParams(hops=2.0)
+    assert parse_integer("hops", " 3 ") == 3 and parse_real("noise", "-1e-3") == -0.001
+    assert math.isnan(parse_real("noise", "nan")) and parse_real("speed", "inf") == math.inf
+    for text in ("2.0", "1_000", "\uff12", "0x10", "", "1e3"):
+        with pytest.raises(ValueError, match=f"hops: got {text!r}, must be an integer"):
+            parse_integer("hops", text)
+    for text in ("1_000", "\uff12", "0x10", "", "e5", "."):
+        with pytest.raises(ValueError, match="must be a number"):
+            parse_real("noise", text)
+    with pytest.raises(ValueError, match="hop_weights: got '20,10,5,\uff11'"):
+        parse_weights("hop_weights", "20,10,5,\uff11")
+
+
+# --- k_alpha, k_beta, k_gamma given with hop_weights, at their defaults or not -------------
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        (["align", "--k-alpha", "10", "--hops", "3", "--hop-weights", "20,10,5,1"], "k_alpha"),
+        (["navigate", "--k-beta", "5", "--hops", "3", "--hop-weights", "20,10,5,1"], "k_beta"),
+        (["avoid", "--k-gamma", "1", "--hop-weights", "3,2,1"], "k_gamma"),
+        (["order", "--model", "wvem", "--k-alpha", "10", "--hop-weights", "3,2,1"], "k_alpha"),
+    ],
+)
+def test_layer_weights_typed_at_their_defaults_with_hop_weights_are_refused(args, name):
+    result = invoke(*args, "--trials", "1", "--quiet")
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {name}: got "), result.stderr
+    assert "give either hop_weights or k_alpha, k_beta, k_gamma" in lines[0]
+
+
+def test_a_layer_weight_in_a_config_file_with_hop_weights_is_refused(tmp_path):
+    from flocknav import setups
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("k_alpha = 10.0\nhops = 3\n")
+    result = invoke("align", "--config", str(cfg), "--hop-weights", "20,10,5,1")
+    assert result.exit_code == 2
+    assert result.stderr.startswith("error: k_alpha: got 10.0 together with hop_weights")
+    # ... and a sweep point or a tune set-up, which are built the same way.
+    with pytest.raises(ValueError, match=r"k_gamma: got 1\.0 together with hop_weights"):
+        setups.build("navigate", {"k_gamma": 1.0, "hop_weights": "3,2,1"})
+    # No hop weights (none, or empty): the layer weights are the weights.
+    assert setups.build("align", {"k_alpha": 10.0, "hop_weights": ""})[0].k_alpha == 10.0
+
+
+# --- --scheduler --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("address", ["", " ", "tcp://", "host", "local "])
+def test_a_scheduler_that_is_no_address_is_refused_before_any_work(tmp_path, address):
+    spec = tmp_path / "s.toml"
+    spec.write_text('kind = "align"\ntrials = 1\n[fixed]\nagents = 10\nmax_steps = 5\n')
+    for args in (["sweep", str(spec), "--out", str(tmp_path / "out")],
+                 ["tune", "--params", "k_beta", "--budget", "1"]):  # fmt: skip
+        result = invoke(*args, "--scheduler", address)
+        assert result.exit_code == 2, result.output
+        lines = result.stderr.strip().splitlines()
+        assert lines == [
+            f"error: scheduler: got {address!r}, must be a Dask scheduler address HOST:PORT "
+            "(such as tcp://10.0.0.5:8786) or local for a LocalCluster"
+        ]
+    assert not (tmp_path / "out").exists()

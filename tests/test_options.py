@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import inspect
 import re
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
-from flocknav import cli, options, setups, sweeps
+from flocknav import animation, cli, options, plots, setups, sweeps, tune
+from flocknav.experiments import Settings
 from flocknav.navigation import FlockingParams, avoidance_scenario, navigation_scenario
 from flocknav.params import AlignmentParams, RunParams
+from flocknav.viewer import ViewOptions
 
 runner = CliRunner()
 
@@ -134,3 +138,107 @@ def test_unknown_commands_and_options_are_refused():
         options.for_command("fly")
     with pytest.raises(KeyError, match="no option 'wall'"):
         options.option("navigate", "wall")
+
+
+# --- every command: animate, view, plot, reproduce, sweep and tune too -----------------------
+
+ALL_COMMANDS = options.COMMANDS + options.OTHERS
+
+
+def listed_flags(command: str) -> list[str]:
+    """The long flags of the command's --help, in order (``-o, --output`` gives --output)."""
+    result = runner.invoke(cli.app, [command, "--help"])
+    assert result.exit_code == 0, result.output
+    # (options start two spaces in; wrapped help lines further)
+    return re.findall(r"^  (?:-\w, )?(--[a-z-]+)", result.stdout, flags=re.MULTILINE)
+
+
+def test_every_command_of_the_cli_is_in_the_table():
+    assert sorted(c.callback.__name__ for c in cli.app.registered_commands) == sorted(ALL_COMMANDS)
+
+
+@pytest.mark.parametrize("command", ALL_COMMANDS)
+def test_every_command_takes_exactly_the_tables_rows_in_order(command):
+    rows = options.for_command(command)
+    callback = next(c.callback for c in cli.app.registered_commands if c.callback.__name__ ==
+                    command)  # fmt: skip
+    # The command's parameters are the table's rows, nothing typed beside them.
+    assert list(inspect.signature(callback).parameters) == [o.name for o in rows]
+    expected = [
+        (o.flag or "--" + o.name.replace("_", "-")).split("/")[0] for o in rows if not o.argument
+    ]
+    assert listed_flags(command) == [*expected, "--help"]
+    text = help_text(command)
+    for o in rows:
+        assert " ".join(o.help_text().split()) in text, (command, o.name)
+        if o.short:
+            assert f"{o.short}, --{o.name}" in text
+
+
+@pytest.mark.parametrize(
+    ("command", "name", "value"),
+    [
+        ("animate", "trial", 0),
+        ("animate", "stride", inspect.signature(animation.animate).parameters["stride"].default),
+        ("animate", "fps", inspect.signature(animation.animate).parameters["fps"].default),
+        ("view", "every", ViewOptions().every),
+        ("view", "max_size", ViewOptions().max_size),
+        ("plot", "trial", inspect.signature(plots.figure).parameters["trial"].default),
+        ("reproduce", "seed", Settings().seed),
+        ("reproduce", "out", Path("results")),
+        ("sweep", "out", Path("sweep")),
+        ("tune", "kind", "align"),
+        ("tune", "trials", inspect.signature(tune.tune).parameters["trials"].default),
+        ("tune", "budget", inspect.signature(tune.tune).parameters["budget"].default),
+        ("tune", "seed", inspect.signature(tune.tune).parameters["seed"].default),
+        ("tune", "sampler", inspect.signature(tune.tune).parameters["sampler"].default),
+    ],
+)
+def test_the_other_commands_defaults_are_the_apis_and_their_help_shows_them(command, name, value):
+    assert options.default(command, name) == value
+    opt = options.option(command, name)
+    assert f"[default: {options.format_default(value)}]" in " ".join(opt.help_text().split())
+    assert " ".join(opt.help_text().split()) in help_text(command)
+
+
+@pytest.mark.parametrize(
+    ("command", "name", "shown"),
+    [
+        ("animate", "rotate", "a fixed view"),
+        ("view", "max_frames", "all"),
+        ("view", "title", "from the run"),
+        ("reproduce", "trials", "each experiment's own"),
+        ("reproduce", "workers", "all cores"),
+        ("sweep", "workers", "all cores"),
+        ("tune", "study", "none, in memory"),
+    ],
+)
+def test_the_other_commands_defaults_that_are_words(command, name, shown):
+    assert options.option(command, name).shown_default() == shown
+    assert f"[default: {shown}]" in help_text(command)
+
+
+def test_the_lists_in_the_help_come_from_what_they_list():
+    from flocknav.animation import FPS
+    from flocknav.experiments import EXPERIMENTS
+
+    text = help_text("reproduce")
+    for name in EXPERIMENTS:
+        if not name.startswith("fig"):
+            assert name in text, name
+    assert "fig3 ... fig10" in text
+    text = help_text("tune")
+    for kind, objectives in tune.OBJECTIVES.items():
+        assert f"{kind}: " in text and all(o in text for o in objectives)
+    assert f"in {tune.HOP_BOUNDS[0]:g}:{tune.HOP_BOUNDS[1]:g}" in text
+    assert "tpe, cmaes or random [default: tpe]" in text
+    text = help_text("animate")
+    assert all(f"{lo:g} to {hi:g}" in text for lo, hi in FPS.values())
+
+
+def test_a_flag_is_off_unless_given_and_shows_one_default():
+    text = help_text("animate")
+    assert "[default: a fixed view]" in text and "no-rotate]" not in text
+    rows = [o for c in ALL_COMMANDS for o in options.for_command(c) if o.is_flag]
+    assert {o.name for o in rows} >= {"quiet", "as_json", "rotate", "quick"}
+    assert all(o.value() in (None, False) for o in rows)

@@ -429,3 +429,153 @@ def test_cli_config_gives_fixed_options_and_batch_defaults(tmp_path):
     cfg.write_text("agents = 30\nrecord_every = 5\n")
     bad = runner.invoke(app, ["tune", "align", "--config", str(cfg), "--params", "k_beta"])
     assert bad.exit_code == 2 and bad.stderr.startswith("error: config: unknown key 'record_every'")
+
+
+# --- checked once, quietly, in the user's terms --------------------------------------------
+
+
+def test_the_cli_checks_the_set_up_and_opens_the_study_once(monkeypatch, tmp_path):
+    from flocknav import tune as tuning
+
+    calls = {"check_setup": 0, "open_study": 0, "default_values": 0}
+    for name in calls:
+        real = getattr(tuning, name)
+
+        def counted(*args, _real=real, _name=name, **kwargs):
+            calls[_name] += 1
+            return _real(*args, **kwargs)
+
+        monkeypatch.setattr(tuning, name, counted)
+    result = runner.invoke(app, [*BASE, "--params", "k_beta", "--study", str(tmp_path / "s.db")])
+    assert result.exit_code == 0, result.output
+    assert calls == {"check_setup": 1, "open_study": 1, "default_values": 1}
+
+
+def test_prepare_checks_everything_and_run_gives_what_tune_gives():
+    from flocknav.tune import Tuning, prepare
+
+    kwargs = {"trials": 2, "budget": 2, "seed": 0, "workers": 1, "storage": None,
+              "sampler": "tpe", "direction": None}  # fmt: skip
+    plan = prepare("align", TINY, "k_beta", None, **kwargs)
+    assert isinstance(plan, Tuning) and plan.defaults == {"k_beta": 5.0}
+    assert plan.study.user_attrs["spec"]["kind"] == "align"
+    ran = plan.run()
+    again = tune("align", TINY, "k_beta", trials=2, budget=2, seed=0)
+    assert ran.table()["objective"].tolist() == again.table()["objective"].tolist()
+    with pytest.raises(ValueError, match="budget: got 0"):
+        prepare("align", TINY, "k_beta", None, **{**kwargs, "budget": 0})
+
+
+SHORT = ["tune", "align", "--set", "agents=20", "--set", "max_steps=20", "--trials", "2",
+         "--quiet"]  # fmt: skip
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "cmaes"])
+def test_optunas_own_warnings_stay_inside_the_tuning(recwarn, tmp_path, sampler):
+    # Nobody converges in 20 steps: every evaluation is equal, and so are the
+    # importances of the three tuned keys that the figure asks Optuna for.
+    fig = tmp_path / "t.png"
+    result = runner.invoke(app, [*SHORT, "--params", "k_alpha,k_beta,radius", "--budget", "4",
+                                 "--plot", str(fig), "--sampler", sampler])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    optuna_said = [str(w.message) for w in recwarn if "optuna" in w.filename
+                   or "quantiles" in str(w.message)]  # fmt: skip
+    assert optuna_said == [] and fig.exists()
+    # Not a global filter: a warning of the user's own still shows.
+    import warnings
+
+    with pytest.warns(UserWarning, match="the user's own"):
+        warnings.warn("the user's own", UserWarning, stacklevel=1)
+
+
+def test_the_figure_of_a_short_study_does_not_warn_from_a_fresh_process(tmp_path):
+    code = (
+        "import warnings; warnings.simplefilter('always');"
+        "import matplotlib; matplotlib.use('Agg');"
+        "from flocknav.tune import tune, figure;"
+        "r = tune('align', {'agents': 20, 'max_steps': 20}, 'k_alpha,k_beta,radius', trials=2,"
+        " budget=4); figure(r)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "Warning" not in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["navigate", "--set", "agents=1", "--set", "informed=1", "--params", "k_beta",
+          "--objective", "min_distance"],
+         "objective: got 'min_distance' with agents = 1, but it needs agents >= 2"),
+        (["avoid", "--set", "informed=1", "--params", "agents=1:5", "--objective",
+          "min_distance"],
+         "objective: got 'min_distance', which needs agents >= 2, but the bounds of agents "
+         "start at 1"),
+    ],
+)  # fmt: skip
+def test_an_objective_the_set_up_cannot_measure_is_refused_up_front(args, message):
+    result = runner.invoke(app, ["tune", *args, "--set", "max_steps=30", "--trials", "2",
+                                 "--budget", "2", "--quiet"])  # fmt: skip
+    assert result.exit_code == 2, result.output
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert result.stderr.startswith(f"error: {message}"), result.stderr
+    assert "narrow the bounds" not in result.stderr
+    # Two drones have a closest pair.
+    ok = runner.invoke(app, ["tune", "navigate", "--set", "agents=2", "--set", "informed=1",
+                             "--set", "max_steps=30", "--params", "k_beta", "--objective",
+                             "min_distance", "--trials", "2", "--budget", "1",
+                             "--quiet"])  # fmt: skip
+    assert ok.exit_code == 0, ok.output
+
+
+def test_a_study_of_another_command_says_so(tmp_path):
+    db = tmp_path / "s.db"
+    assert runner.invoke(app, [*BASE, "--params", "k_beta", "--study", str(db)]).exit_code == 0
+    result = runner.invoke(app, ["tune", "navigate", "--params", "k_beta", "--set",
+                                 "max_steps=30", "--trials", "2", "--budget", "2", "--study",
+                                 str(db)])  # fmt: skip
+    assert result.exit_code == 2
+    assert result.stderr.strip().splitlines() == [
+        f"error: study: got {str(db)!r}, a study made for flocknav tune align, not navigate; "
+        "use a new --study file (or tune align)"
+    ]
+    # Another objective of the same command names the objective, not its direction.
+    result = runner.invoke(app, [*BASE, "--params", "k_beta", "--study", str(db), "--objective",
+                                 "converged"])  # fmt: skip
+    assert result.exit_code == 2 and "holds a tuning with objective = " in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--params", "hop_weights,k_alpha", "--set", "hops=2"],
+         "params: got hop_weights and k_alpha, must tune either hop_weights or k_alpha, "
+         "k_beta, k_gamma (one set of weights)"),
+        (["--params", "hop_weights", "--set", "hops=2", "--set", "k_beta=3"],
+         "k_beta: got 3.0 (--set/--config) while hop_weights is tuned, must not be given"),
+        (["--params", "k_gamma", "--set", "hop_weights=3,2,1"],
+         "hop_weights: got '3,2,1' (--set/--config) while k_gamma is tuned, must not be given"),
+    ],
+)  # fmt: skip
+def test_two_sets_of_weights_are_refused_in_the_users_terms(args, message):
+    result = runner.invoke(app, [*BASE, *args])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {message}"), result.stderr
+    assert "candidate" not in lines[0]
+
+
+def test_the_table_of_evaluations_is_the_records_fields():
+    from dataclasses import fields
+
+    from flocknav.tune import Record
+
+    r = tune("align", TINY, "k_beta,informed=1:3", trials=2, budget=3, seed=0)
+    table = r.table()
+    own = [f.name for f in fields(Record)]
+    assert list(table.columns) == [own[0], "k_beta", "informed", *own[1:]]
+    assert str(table["number"].dtype) == "int64" and str(table["informed"].dtype) == "Int64"
+    for name in ("k_beta", "objective", "stderr", "duration"):
+        assert str(table[name].dtype) == "float64", name
+    assert (table["state"] == "complete").all() and (table["error"] == "").all()

@@ -22,9 +22,9 @@ from typer.core import TyperGroup
 
 from flocknav import options as option_table
 from flocknav.files import atomic
-from flocknav.params import AlignmentParams, RunParams, check_int
+from flocknav.params import AlignmentParams, RunParams, check_int, parse_integer, parse_real
 from flocknav.resources import cap_workers
-from flocknav.setups import BATCH_KEYS, KEYS, build
+from flocknav.setups import BATCH_KEYS, KEYS, build, check_weights
 
 try:  # recent typer vendors its own click
     from typer._click import exceptions as _click_errors
@@ -48,6 +48,9 @@ def _parser_message(exc: Exception) -> str:
         first = errors()[0]
         if first.get("type") in _ALLOWED:
             return f"{param.name}: got {first.get('input')!r}, must be {_ALLOWED[first['type']]}"
+        refused = first.get("ctx", {}).get("error")
+        if first.get("type") == "value_error" and isinstance(refused, ValueError):
+            return str(refused)  # a parser's own line (:func:`_strict`)
     return message
 
 
@@ -103,25 +106,53 @@ app = typer.Typer(
 TABLE_SUFFIXES = (".parquet", ".pq", ".csv")
 
 
-def _signature(command: str) -> inspect.Signature:
-    """The command's parameters, one per option of the table, for typer to read.
+def _strict(option: option_table.Option) -> Callable[[str], Any] | None:
+    """The parser of an integer or number option: ASCII digits only, so that ``--hops 2.0``
+    and ``--agents 1_000`` are refused as ``AlignmentParams(hops=2.0)`` is."""
+    if option.type is int:
+        return lambda text: parse_integer(option.name, text)
+    if option.type is float:
+        return lambda text: parse_real(option.name, text)
+    return None
 
-    Set-up and batch options default to None (absent: the config file's
-    value, else the table's default, which the help shows); the output
-    options default to None, or False for the flags.
+
+def _signature(command: str) -> inspect.Signature:
+    """The command's parameters, one per row of the table, for typer to read.
+
+    Options default to None (absent: the config file's value, else the
+    table's default, which the help shows), flags to False; required
+    arguments and options have no default.
     """
     params = []
     for option in option_table.for_command(command):
-        info = typer.Option(*(option.flag,) if option.flag else (), help=option.help_text())
-        flag = option.role == option_table.OUTPUT and option.type is bool
-        annotation: Any = bool if flag else option.type | None
+        shown = option.shown_default() is not None
+        if option.argument:
+            info: Any = typer.Argument(help=option.help_text(), show_default=False)
+        else:
+            names = (*((option.short,) if option.short else ()),
+                     *((option.flag,) if option.flag else ()))  # fmt: skip
+            if option.short and not option.flag:
+                names += ("--" + option.name.replace("_", "-"),)
+            info = typer.Option(*names, help=option.help_text(), parser=_strict(option),
+                                show_default=not shown)  # fmt: skip
+        annotation: Any = list[option.type] if option.many else option.type  # type: ignore[name-defined]
+        if option.is_flag:
+            default: Any = False
+        elif option.required:
+            default = inspect.Parameter.empty
+        else:
+            default, annotation = None, annotation | None
         params.append(
-            inspect.Parameter(
-                option.name, inspect.Parameter.KEYWORD_ONLY,
-                default=False if flag else None, annotation=Annotated[annotation, info],
-            )
+            inspect.Parameter(option.name, inspect.Parameter.KEYWORD_ONLY, default=default,
+                              annotation=Annotated[annotation, info])
         )  # fmt: skip
     return inspect.Signature(params, return_annotation=None)
+
+
+def _defaults(command: str, given: dict[str, Any]) -> dict[str, Any]:
+    """The options given, and the table's default for each one that was not."""
+    return {name: option_table.default(command, name) if value is None else value
+            for name, value in given.items()}  # fmt: skip
 
 
 def _command(command: str, body: Callable[[dict[str, Any]], None]) -> Callable[..., None]:
@@ -429,9 +460,7 @@ def _floats(option: str, text: str) -> list[float]:
     if not any(parts):
         raise ValueError(f"{option}: got {text!r}, must be at least one number")
     try:
-        if any(not v or "_" in v for v in parts):
-            raise ValueError
-        return [float(v) for v in parts]
+        return [parse_real(option, v) for v in parts]
     except ValueError:
         raise ValueError(f"{option}: got {text!r}, must be numbers separated by commas") from None
 
@@ -466,6 +495,7 @@ def _order(options: dict[str, Any]) -> None:
     record, view = options["record"], options["view"]
     try:
         _check_files(out, record, plot)
+        check_weights(values)
         noises = _floats("noise", str(values.pop("noise")))
         densities = _floats("density", str(values.pop("density")))
         if given["box"] is not None and given["density"] is not None:
@@ -482,7 +512,8 @@ def _order(options: dict[str, Any]) -> None:
         model = values.pop("model")
         box = values.pop("box")
         if box is None:  # (each point's box is set from its density below)
-            box = box_at(values.get("agents", AlignmentParams().agents), densities[0])
+            box = box_at(values.get("agents", option_table.default("order", "agents")),
+                         densities[0])  # fmt: skip
         base = AlignmentParams.for_model(model, **values, box=box)
         points = grid_points(base, noises, None if given["box"] is not None else densities)
         check_order_memory(base, run["transient"], run["steps"], batch["workers"], batch["trials"])
@@ -659,7 +690,7 @@ def _resolve_flight(
     recording = options.get("record") is not None or options.get("view") is not None
     every = batch["record_every"] if recording else 0
     _check_view(options.get("view"), scenario.max_steps // batch["record_every"] + 1,
-                params.agents)  # fmt: skip
+                params.agents, params.dim)  # fmt: skip
     check_flights_memory(params, scenario, batch["trials"], batch["workers"], scenario.run(every))
     if options.get("plot") is not None:  # trial 0 again, recorded at every step
         check_flights_memory(params, scenario, 1, 1, scenario.run(1))
@@ -831,28 +862,15 @@ def _fly(
     _emit(s, flights.to_frame(), out, as_json, text)
 
 
-@app.command()
-def animate(
-    trajectory: Annotated[Path, typer.Argument(help="A trajectory file written by --record")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="FILE.gif or FILE.mp4")],
-    trial: Annotated[int, typer.Option(help="Which trial of the file")] = 0,
-    stride: Annotated[int, typer.Option(help="Use every stride-th snapshot")] = 1,
-    fps: Annotated[
-        float, typer.Option(help="Frames per second: 0.002 to 100 for a GIF, 0.001 to 1000 for MP4")
-    ] = 20.0,
-    rotate: Annotated[
-        bool,
-        typer.Option(
-            help="3D recordings: turn the view once around the vertical axis "
-            "[default: a fixed view]"
-        ),
-    ] = False,
-    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
-) -> None:
+def _animate(options: dict[str, Any]) -> None:
     """Render a recorded run to a GIF or MP4, coloured by layer, with Deg(k) and layer counts.
 
     A 3D recording is drawn as 3D arrows in the cube, in a fixed view or (--rotate) a turning one.
     """
+    trajectory, output, trial, stride, fps, rotate, quiet = (
+        _defaults("animate", options)[k]
+        for k in ("trajectory", "output", "trial", "stride", "fps", "rotate", "quiet")
+    )
     from flocknav.animation import animate as render
     from flocknav.animation import check_output, check_rotate
     from flocknav.trajectory import Trajectory
@@ -873,21 +891,15 @@ def animate(
     typer.echo(f"flocknav animate: {done} frames of trial {trial} ({traj.kind}{dims}) -> {output}")
 
 
-@app.command("view")
-def view_command(
-    trajectory: Annotated[Path, typer.Argument(help="A trajectory file written by --record")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="FILE.html")],
-    trial: Annotated[int, typer.Option(help="Which trial of the file")] = 0,
-    every: Annotated[int, typer.Option(help="Use every m-th snapshot")] = 1,
-    max_frames: Annotated[
-        int | None, typer.Option(help="At most this many frames (the first) [default: all]")
-    ] = None,
-    title: Annotated[
-        str | None, typer.Option(help="The page's title [default: from the run]")
-    ] = None,
-    max_size: Annotated[float, typer.Option(help="Refuse a page over this many MB")] = 100.0,
-) -> None:
+animate = app.command("animate")(_command("animate", _animate))
+
+
+def _view(options: dict[str, Any]) -> None:
     """Write a recorded run as one self-contained HTML page: a player that opens offline."""
+    trajectory, output, trial, every, max_frames, title, max_size = (
+        _defaults("view", options)[k]
+        for k in ("trajectory", "output", "trial", "every", "max_frames", "title", "max_size")
+    )
     from flocknav.viewer import PageTooLargeError, ViewOptions, check_output, write_view
 
     try:
@@ -908,26 +920,15 @@ def view_command(
     )
 
 
-@app.command()
-def reproduce(
-    names: Annotated[
-        list[str] | None,
-        typer.Argument(
-            help="table1, fig3 ... fig10, vicsek1995, chate2004, hierarchy, robustness, 3d-table1, "
-            "3d-radius, 3d-avoid, or all",
-            show_default=False,
-        ),
-    ] = None,
-    quick: Annotated[bool, typer.Option(help="Fewer trials and coarser grids")] = False,
-    trials: Annotated[int | None, typer.Option(help="Trials per point (overrides)")] = None,
-    seed: Annotated[int, typer.Option(help="Root seed of every experiment")] = 0,
-    workers: Annotated[
-        int | None, typer.Option(help="Parallel workers [default: all cores]")
-    ] = None,
-    out: Annotated[Path, typer.Option(help="Result folder")] = Path("results"),
-    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
-) -> None:
+view = app.command("view")(_command("view", _view))
+
+
+def _reproduce(options: dict[str, Any]) -> None:
     """Rerun the paper's experiments: NAME.parquet, NAME.json, NAME.png and report.md in OUT."""
+    names, quick, trials, seed, workers, out, quiet = (
+        _defaults("reproduce", options)[k]
+        for k in ("names", "quick", "trials", "seed", "workers", "out", "quiet")
+    )
     import time
 
     from flocknav.experiments import EXPERIMENTS, Settings, resolve_names, write_outcome
@@ -992,6 +993,9 @@ def reproduce(
     typer.echo(f"report  {report}")
 
 
+reproduce = app.command("reproduce")(_command("reproduce", _reproduce))
+
+
 _PREVIOUS_SIGTERM: list[Any] = []
 
 
@@ -1015,8 +1019,28 @@ def _stop_on_sigterm(stopped_by: list[int] | None) -> None:
     _PREVIOUS_SIGTERM.append(signal.signal(signal.SIGTERM, stop))
 
 
+def check_scheduler(address: str) -> None:
+    """Refuse, before any work, a ``--scheduler`` that is no address at all.
+
+    An address is ``local`` or HOST:PORT, optionally after a protocol
+    (``tcp://10.0.0.5:8786``; ``inproc://`` ones have no port); whether
+    something listens there is found when it is reached.
+    """
+    protocol, _, rest = address.rpartition("://")
+    host, colon, port = rest.rpartition(":")
+    network = protocol in ("", "tcp", "tls", "ucx", "ws", "wss")
+    has_port = bool(colon and host and port.isascii() and port.isdigit())
+    plain = bool(rest) and not any(c.isspace() for c in address)
+    if address != "local" and not (plain and (has_port or not network)):
+        raise ValueError(
+            f"scheduler: got {address!r}, must be a Dask scheduler address HOST:PORT (such as "
+            "tcp://10.0.0.5:8786) or local for a LocalCluster"
+        )
+
+
 def _dask_executor(address: str, workers: int | None) -> Any:
     """A concurrent.futures executor on a Dask cluster (``local`` starts a LocalCluster)."""
+    check_scheduler(address)
     require("scheduler", "cluster", "distributed")
     from distributed import Client
 
@@ -1030,28 +1054,21 @@ def _dask_executor(address: str, workers: int | None) -> Any:
             )  # fmt: skip
         else:
             client = Client(address, timeout=10)  # type: ignore[no-untyped-call]
-    except (OSError, TimeoutError) as exc:
-        raise ValueError(f"scheduler: cannot reach {address!r}: {exc}") from None
+    except (OSError, TimeoutError, ValueError) as exc:
+        reason = " ".join(str(exc).split())
+        raise ValueError(f"scheduler: got {address!r}, cannot reach it: {reason}") from None
     return client
 
 
-@app.command("sweep")
-def sweep_command(
-    config: Annotated[Path, typer.Argument(help="TOML sweep: kind, trials, [fixed], [grid]")],
-    out: Annotated[Path, typer.Option(help="Result folder (resumes when rerun)")] = Path("sweep"),
-    workers: Annotated[
-        int | None, typer.Option(help="Local processes [default: all cores]")
-    ] = None,
-    scheduler: Annotated[
-        str | None, typer.Option(help="Dask scheduler ADDRESS, or 'local' for a LocalCluster")
-    ] = None,
-    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
-) -> None:
+def _sweep(options: dict[str, Any]) -> None:
     """Sweep a grid of parameters times n trials; results are written chunk by chunk.
 
     SIGINT or SIGTERM stops it at once (exit status 130 or 143), keeping the
     finished chunks: the same command resumes.
     """
+    config, out, workers, scheduler, quiet = (
+        _defaults("sweep", options)[k] for k in ("config", "out", "workers", "scheduler", "quiet")
+    )
     import signal
     import time
 
@@ -1060,6 +1077,8 @@ def sweep_command(
     begin = time.perf_counter()
     client = None
     try:
+        if scheduler is not None:
+            check_scheduler(scheduler)
         if workers is not None:
             check_int("workers", workers, minimum=1)
         spec = load_spec(config)
@@ -1112,13 +1131,14 @@ def sweep_command(
     )
 
 
-@app.command()
-def plot(
-    trajectory: Annotated[Path, typer.Argument(help="A trajectory file written by --record")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="FILE.png, .pdf or .svg")],
-    trial: Annotated[int, typer.Option(help="Which trial of the file")] = 0,
-) -> None:
+sweep = app.command("sweep")(_command("sweep", _sweep))
+
+
+def _plot(options: dict[str, Any]) -> None:
     """Draw a recorded run's natural figure without rerunning it."""
+    trajectory, output, trial = (
+        _defaults("plot", options)[k] for k in ("trajectory", "output", "trial")
+    )
     from flocknav.trajectory import Trajectory
 
     try:
@@ -1138,94 +1158,14 @@ def plot(
                f"-> {output}")  # fmt: skip
 
 
-def _tune_objectives() -> str:
-    from flocknav.tune import DEFAULT_OBJECTIVE, OBJECTIVES
-
-    return "; ".join(
-        f"{kind}: "
-        + ", ".join(f"{name} (default)" if name == DEFAULT_OBJECTIVE[kind] else name for name in o)
-        for kind, o in OBJECTIVES.items()
-    )
+plot = app.command("plot")(_command("plot", _plot))
 
 
-_TUNE_OBJECTIVES = _tune_objectives()
+# The batch keys a tune config file may hold besides the set-up's (as defaults).
+_TUNE_BATCH = ("trials", "seed", "workers")
 
 
-@app.command("tune")
-def tune_command(
-    params: Annotated[
-        str,
-        typer.Option(
-            help="Keys to tune, comma-separated: NAME (default bounds) or "
-            "NAME=LO:HI[:log|:linear]; hop_weights (with --set hops=H) is tuned as "
-            "H ratios k_h/k_{h+1} in 1.05:20"
-        ),
-    ],
-    kind: Annotated[str, typer.Argument(help="The set-up: align, navigate or avoid")] = "align",
-    set_: Annotated[
-        list[str] | None,
-        typer.Option("--set", help="A fixed option KEY=VALUE of the set-up (repeatable)"),
-    ] = None,
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            help="TOML file of fixed options (the set-up's keys; trials, seed, workers as defaults)"
-        ),
-    ] = None,
-    objective: Annotated[
-        str | None,
-        typer.Option(
-            help=f"What to optimise: {_TUNE_OBJECTIVES}. A trial that did not "
-            "converge counts as max_steps in the k_con objectives"
-        ),
-    ] = None,
-    direction: Annotated[
-        str | None,
-        typer.Option(
-            help="minimize or maximize [default: the objective's: k_con, steps and "
-            "collisions minimised, the rest maximised]"
-        ),
-    ] = None,
-    trials: Annotated[
-        int | None,
-        typer.Option(
-            help="Trials per evaluation, the same 0..n-1 for every candidate [default: 50]"
-        ),
-    ] = None,
-    budget: Annotated[
-        int, typer.Option(help="Complete evaluations the study should hold (a rerun resumes)")
-    ] = 30,
-    seed: Annotated[
-        int | None, typer.Option(help="Root seed of the trials and of the sampler [default: 0]")
-    ] = None,
-    sampler: Annotated[str, typer.Option(help="tpe, cmaes or random")] = "tpe",
-    workers: Annotated[
-        int | None, typer.Option(help="Local processes [default: all cores]")
-    ] = None,
-    scheduler: Annotated[
-        str | None, typer.Option(help="Dask scheduler ADDRESS, or 'local' for a LocalCluster")
-    ] = None,
-    study: Annotated[
-        Path | None,
-        typer.Option(
-            help="Optuna SQLite file FILE.db: the study resumes when rerun "
-            "[default: none, in memory]"
-        ),
-    ] = None,
-    out: Annotated[
-        Path | None,
-        typer.Option(help="One row per evaluation to FILE (.parquet or .csv)"),
-    ] = None,
-    plot: Annotated[
-        Path | None,
-        typer.Option(
-            help="Draw the history and the objective over the two most important "
-            "parameters to FILE (.png, .pdf, .svg)"
-        ),
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON")] = False,
-    quiet: Annotated[bool, typer.Option(help="No progress bar")] = False,
-) -> None:
+def _tune(options: dict[str, Any]) -> None:
     """Tune numeric options of a set-up with Optuna on common random numbers.
 
     Every candidate runs the same trials 0..n-1 of --seed; the set-up's
@@ -1237,6 +1177,13 @@ def tune_command(
     """
     import signal
 
+    typed = {k: options[k] for k in _TUNE_BATCH}  # over the config file's, when there is one
+    options = _defaults("tune", {k: v for k, v in options.items() if k not in _TUNE_BATCH})
+    kind, config, study, out, plot, sampler, scheduler, as_json, quiet = (
+        options[k]
+        for k in ("kind", "config", "study", "out", "plot", "sampler", "scheduler", "as_json",
+                  "quiet")
+    )  # fmt: skip
     client = None
     try:
         require("tune", "tune", "optuna")
@@ -1246,27 +1193,24 @@ def tune_command(
 
         if kind not in tuning.KINDS:
             raise ValueError(f"kind: got {kind!r}, must be one of {', '.join(tuning.KINDS)}")
+        if scheduler is not None:
+            check_scheduler(scheduler)
         fixed: dict[str, Any] = {}
         batch: dict[str, Any] = {}
         if config is not None:
             from flocknav.config import load_config
 
-            given = load_config(config, {**KEYS[kind], "trials": int, "seed": int, "workers": int})
-            batch = {k: given.pop(k) for k in ("trials", "seed", "workers") if k in given}
+            types = {k: option_table.option("tune", k).type for k in _TUNE_BATCH}
+            given = load_config(config, {**KEYS[kind], **types})
+            batch = {k: given.pop(k) for k in _TUNE_BATCH if k in given}
             fixed = given
-        fixed |= tuning.parse_set(kind, set_ or [])
-        trials = batch.get("trials", 50) if trials is None else trials
-        seed = batch.get("seed", 0) if seed is None else seed
-        workers = batch.get("workers") if workers is None else workers
-        check_int("trials", trials, minimum=1)
-        check_int("budget", budget, minimum=1)
-        check_int("seed", seed, minimum=0)
-        if workers is not None:
-            check_int("workers", workers, minimum=1)
-        tuning.make_sampler(sampler, 0)
-        space = tuning.parse_params(kind, params, fixed)
-        goal = tuning.objective_for(kind, objective, direction)
-        tuning.check_setup(kind, fixed, space)
+        fixed |= tuning.parse_set(kind, list(options["set"] or []))
+        # The command line over the config file over the table's defaults.
+        trials, seed, workers = (
+            typed[k] if typed[k] is not None else batch.get(k, option_table.default("tune", k))
+            for k in _TUNE_BATCH
+        )
+        budget = options["budget"]
         _check_out(out)
         if plot is not None:
             _check_figure("plot", plot)
@@ -1277,8 +1221,12 @@ def tune_command(
                     raise ValueError(
                         f"{option}: got {str(path)!r}, the --study file itself; give another file"
                     )
-        spec = tuning.study_spec(kind, fixed, space, goal, trials, seed, sampler)
-        tuning.open_study(study, spec, goal.direction)  # another tuning's file: refused now
+        # Everything else is checked once, by prepare, which opens the study.
+        plan = tuning.prepare(
+            kind, fixed, options["params"], options["objective"], trials=trials, budget=budget,
+            seed=seed, workers=workers, storage=study, sampler=sampler,
+            direction=options["direction"],
+        )  # fmt: skip
         if scheduler is not None:
             client = _dask_executor(scheduler, workers)
     except ValueError as exc:
@@ -1299,11 +1247,8 @@ def tune_command(
                 bar.set_postfix_str(f"best {best:.4g}")
 
     try:
-        result = tuning.tune(
-            kind, fixed, space, goal.name, trials=trials, budget=budget, seed=seed,
-            workers=workers, storage=study, sampler=sampler, direction=goal.direction,
-            executor=client.get_executor() if client is not None else None, progress=progress,
-        )  # fmt: skip
+        result = plan.run(executor=client.get_executor() if client is not None else None,
+                          progress=progress)  # fmt: skip
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
@@ -1312,7 +1257,7 @@ def tune_command(
         if study is None:
             kept = "nothing is kept (no --study file); give --study FILE.db to make it resumable"
         else:
-            done = len(tuning.completed(tuning.open_study(study, spec, goal.direction)))
+            done = len(tuning.completed(plan.study))
             kept = f"{done} of {budget} evaluations are in {study}; run the same command to resume"
         typer.echo(f"flocknav tune: stopped by {name}; {kept}", err=True)
         raise typer.Exit(code=128 + signum) from None
@@ -1338,6 +1283,9 @@ def tune_command(
         typer.echo(json.dumps({**result.summary(), "study": None if study is None else str(study)}))
         return
     typer.echo("\n".join(lines))
+
+
+tune = app.command("tune")(_command("tune", _tune))
 
 
 def _tune_report(result: Any, sampler: str, study: Path | None) -> list[str]:

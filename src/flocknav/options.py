@@ -1,10 +1,10 @@
 """The one table of options: name, type, default, help and the field each sets.
 
-From :data:`OPTIONS` come the CLI options of ``align``, ``navigate`` and
-``avoid`` (their order, flags and help with its ``[default: ...]``), the keys
-of config files and sweeps (:mod:`flocknav.setups`) and the batch defaults.
-A default is read from the parameter object it belongs to (a dataclass
-default or a scenario's value), never typed a second time.
+From :data:`OPTIONS` come the arguments and options of every command (their
+order, flags and help with its ``[default: ...]``), the keys of config files
+and sweeps (:mod:`flocknav.setups`) and the batch defaults. A default is read
+from the parameter object or function it belongs to (a dataclass default, a
+scenario's value, a keyword's default), never typed a second time.
 
 >>> default("align", "agents"), default("navigate", "agents")
 (201, 15)
@@ -26,10 +26,11 @@ COMMANDS = ("align", "navigate", "avoid")
 FLIGHTS = ("navigate", "avoid")
 # Commands whose options come from the table too, but that are not set-ups of
 # config files and sweeps.
-OTHERS = ("order",)
+OTHERS = ("order", "animate", "view", "plot", "reproduce", "sweep", "tune")
 
-# What an option is for: a key of the set-up, how much to run, or where results go.
-SETUP, BATCH, OUTPUT = "setup", "batch", "output"
+# What an option is for: a key of the set-up, how much to run, where results
+# go, or what else a command needs (the file it draws, its frame rate ...).
+SETUP, BATCH, OUTPUT, RUN = "setup", "batch", "output", "run"
 
 
 @dataclass(frozen=True)
@@ -41,18 +42,27 @@ class Option:
     default (see :meth:`value`), and options without either have none.
     ``shown`` is the help's default when it is not the value itself
     (``pi/4``, ``all cores``). ``flag`` is the CLI spelling where it is not
-    ``--name`` with dashes.
+    ``--name`` with dashes, ``short`` a one-letter spelling besides it.
+    ``help`` is a text, or a function that makes it from what it lists (the
+    objectives of ``tune``). ``argument``: a positional argument;
+    ``required``: one that must be given; ``many``: it takes several values
+    (a repeatable option, or an argument of several words). A bool option
+    that is not a set-up key is a flag, off unless given.
     """
 
     name: str
     type: type
-    help: str
+    help: str | Callable[[], str]
     commands: tuple[str, ...]
     field: str
     default: Callable[[], Any] | None = None
     shown: str | None = None
     flag: str | None = None
     role: str = SETUP
+    short: str | None = None
+    argument: bool = False
+    required: bool = False
+    many: bool = False
 
     def value(self) -> Any:
         """The default value (None where there is none).
@@ -75,9 +85,20 @@ class Option:
         value = self.value()
         return None if value is None else format_default(value)
 
+    def describe(self) -> str:
+        """The help without its default."""
+        return self.help if isinstance(self.help, str) else self.help()
+
     def help_text(self) -> str:
+        """The help as ``--help`` prints it, with its ``[default: ...]`` where there is one."""
         shown = self.shown_default()
-        return self.help if shown is None else f"{self.help} [default: {shown}]"
+        text = self.describe()
+        return text if shown is None else f"{text} [default: {shown}]"
+
+    @property
+    def is_flag(self) -> bool:
+        """An on/off switch, off unless given (a bool set-up key has a config's value instead)."""
+        return self.type is bool and self.role != SETUP
 
 
 def format_default(value: Any) -> str:
@@ -117,13 +138,24 @@ def _scenario(kind: str, name: str) -> Callable[[], Any]:
     return read
 
 
-def _rectangle(name: str) -> Callable[[], Any]:
-    def read() -> Any:
-        from flocknav.scenarios.paths import rectangle
+def _keyword(where: str, name: str) -> Callable[[], Any]:
+    """The default of keyword ``name`` of ``where`` (``"module:function"``, a method
+    ``"module:Class.method"`` or a dataclass ``"module:Class"``), read when needed."""
 
-        return inspect.signature(rectangle).parameters[name].default
+    def read() -> Any:
+        import importlib
+
+        module, _, path = where.partition(":")
+        target: Any = importlib.import_module(module)
+        for attr in path.split("."):
+            target = getattr(target, attr)
+        return inspect.signature(target).parameters[name].default
 
     return read
+
+
+def _rectangle(name: str) -> Callable[[], Any]:
+    return _keyword("flocknav.scenarios.paths:rectangle", name)
 
 
 def _wall(read_wall: Callable[[Any], Any]) -> Callable[[], Any]:
@@ -146,18 +178,96 @@ def _constant(value: Any) -> Callable[[], Any]:
 
 
 def _steady(name: str) -> Callable[[], Any]:
-    def read() -> Any:
-        from flocknav.order import run_order
+    return _keyword("flocknav.order:run_order", name)
 
-        return inspect.signature(run_order).parameters[name].default
 
-    return read
+def _tuned(name: str) -> Callable[[], Any]:
+    return _keyword("flocknav.tune:tune", name)
+
+
+def _listed(names: Any) -> str:
+    """``a, b or c``."""
+    names = list(names)
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
+
+
+def _experiments_help() -> str:
+    """The experiments of ``reproduce``, a run of figures as ``fig3 ... fig10``."""
+    import re
+
+    from flocknav.experiments import EXPERIMENTS
+
+    words: list[str] = []
+    run: list[str] = []
+    for name in [*EXPERIMENTS, ""]:
+        if re.fullmatch(r"fig\d+", name):
+            run.append(name)
+            continue
+        if run:
+            words.append(f"{run[0]} ... {run[-1]}" if len(run) > 2 else ", ".join(run))
+            run = []
+        if name:
+            words.append(name)
+    return f"{', '.join(words)}, or all"
+
+
+def _params_help() -> str:
+    from flocknav.tune import HOP_BOUNDS
+
+    low, high = HOP_BOUNDS
+    return (
+        "Keys to tune, comma-separated: NAME (default bounds) or NAME=LO:HI[:log|:linear]; "
+        f"hop_weights (with --set hops=H) is tuned as H ratios k_h/k_{{h+1}} in {low:g}:{high:g}"
+    )
+
+
+def _objective_help() -> str:
+    from flocknav.tune import DEFAULT_OBJECTIVE, OBJECTIVES
+
+    listed = "; ".join(
+        f"{kind}: "
+        + ", ".join(f"{n} (default)" if n == DEFAULT_OBJECTIVE[kind] else n for n in names)
+        for kind, names in OBJECTIVES.items()
+    )
+    return (
+        f"What to optimise: {listed}. A trial that did not converge counts as max_steps in the "
+        "k_con objectives"
+    )
+
+
+def _fps_help() -> str:
+    from flocknav.animation import FPS
+
+    ranges = ", ".join(f"{lo:g} to {hi:g} for {suffix[1:].upper()}"
+                       for suffix, (lo, hi) in FPS.items())  # fmt: skip
+    return f"Frames per second: {ranges}"
+
+
+def _video_help() -> str:
+    from flocknav.animation import FPS
+
+    return " or ".join(f"FILE{suffix}" for suffix in FPS)
+
+
+def _kind_help() -> str:
+    return f"The set-up: {_listed(COMMANDS)}"
+
+
+def _sampler_help() -> str:
+    from flocknav.tune import SAMPLERS
+
+    return _listed(SAMPLERS)
 
 
 _A = ("align",)
 _AO = ("align", "order")
 _O = ("order",)
 _ALL = COMMANDS
+_DRAW = ("animate", "view", "plot")  # the commands that read a recorded run
+_T = ("tune",)
+_DASK = ("sweep", "tune")
+_ANIMATE = "flocknav.animation:animate"
+_VIEW = "flocknav.viewer:ViewOptions"
 
 OPTIONS: tuple[Option, ...] = (
     # align: AlignmentParams (through AlignmentParams.for_model) and RunParams
@@ -282,14 +392,68 @@ OPTIONS: tuple[Option, ...] = (
            _scenario("avoid", "max_steps")),
     Option("safety", float, "Drone collision distance", FLIGHTS, "Scenario.safety",
            _scenario("navigate", "safety")),
+    # animate, view and plot: the recorded run they read and what they make of it
+    Option("trajectory", Path, "A trajectory file written by --record", _DRAW,
+           "Trajectory.read(path)", role=RUN, argument=True, required=True),
+    Option("output", Path, _video_help, ("animate",), "animate(out)", role=OUTPUT, short="-o",
+           required=True),
+    Option("output", Path, "FILE.html", ("view",), "write_view(out)", role=OUTPUT, short="-o",
+           required=True),
+    Option("output", Path, "FILE.png, .pdf or .svg", ("plot",), "figure(traj)", role=OUTPUT,
+           short="-o", required=True),
+    Option("trial", int, "Which trial of the file", _DRAW, "Trajectory.check_trial(trial)",
+           _keyword("flocknav.trajectory:Trajectory.check_trial", "trial"), role=RUN),
+    Option("stride", int, "Use every stride-th snapshot", ("animate",), "animate(stride)",
+           _keyword(_ANIMATE, "stride"), role=RUN),
+    Option("fps", float, _fps_help, ("animate",), "animate(fps)", _keyword(_ANIMATE, "fps"),
+           role=RUN),
+    Option("rotate", bool, "3D recordings: turn the view once around the vertical axis",
+           ("animate",), "animate(rotate)", shown="a fixed view", role=RUN),
+    Option("every", int, "Use every m-th snapshot", ("view",), "ViewOptions.every",
+           _keyword(_VIEW, "every"), role=RUN),
+    Option("max_frames", int, "At most this many frames (the first)", ("view",),
+           "ViewOptions.max_frames", shown="all", role=RUN),
+    Option("title", str, "The page's title", ("view",), "ViewOptions.title",
+           shown="from the run", role=RUN),
+    Option("max_size", float, "Refuse a page over this many MB", ("view",),
+           "ViewOptions.max_size", _keyword(_VIEW, "max_size"), role=RUN),
+    # reproduce, sweep and tune: what they run
+    Option("names", str, _experiments_help, ("reproduce",), "resolve_names(names)", role=RUN,
+           argument=True, many=True),
+    Option("config", Path, "TOML sweep: kind, trials, [fixed], [grid]", ("sweep",),
+           "load_spec(path)", role=RUN, argument=True, required=True),
+    Option("kind", str, _kind_help, _T, "tune(kind)", _constant("align"), role=RUN,
+           argument=True),
+    Option("params", str, _params_help, _T, "tune(params)", role=RUN, required=True),
+    Option("set", str, "A fixed option KEY=VALUE of the set-up (repeatable)", _T, "tune(fixed)",
+           role=RUN, many=True),
+    Option("objective", str, _objective_help, _T, "tune(objective)", role=RUN),
+    Option("direction", str, "minimize or maximize", _T, "tune(direction)",
+           shown="the objective's: k_con, steps and collisions minimised, the rest maximised",
+           role=RUN),
+    Option("sampler", str, _sampler_help, _T, "tune(sampler)", _tuned("sampler"), role=RUN),
     # how much to run
     Option("trials", int, "Independent trials", _A, "trials", _constant(100), role=BATCH),
     Option("trials", int, "Independent trials per point", _O, "trials", _steady("trials"),
            role=BATCH),
     Option("trials", int, "Independent flights", FLIGHTS, "trials", _constant(10), role=BATCH),
-    Option("seed", int, "Root seed", _ALL + _O, "seed", _constant(0), role=BATCH),
-    Option("workers", int, "Parallel workers", _ALL + _O, "workers", shown="all cores",
+    Option("quick", bool, "Fewer trials and coarser grids", ("reproduce",), "Settings.quick",
            role=BATCH),
+    Option("trials", int, "Trials per point (overrides)", ("reproduce",), "Settings.trials",
+           shown="each experiment's own", role=BATCH),
+    Option("trials", int, "Trials per evaluation, the same 0..n-1 for every candidate", _T,
+           "tune(trials)", _tuned("trials"), role=BATCH),
+    Option("budget", int, "Complete evaluations the study should hold (a rerun resumes)", _T,
+           "tune(budget)", _tuned("budget"), role=BATCH),
+    Option("seed", int, "Root seed of the trials and of the sampler", _T, "tune(seed)",
+           _tuned("seed"), role=BATCH),
+    Option("seed", int, "Root seed", (*_ALL, *_O, "reproduce"), "seed", _constant(0),
+           role=BATCH),
+    Option("workers", int, "Parallel workers", (*_ALL, *_O, "reproduce"), "workers",
+           shown="all cores", role=BATCH),
+    Option("workers", int, "Local processes", _DASK, "workers", shown="all cores", role=BATCH),
+    Option("scheduler", str, "Dask scheduler ADDRESS, or 'local' for a LocalCluster", _DASK,
+           "executor", role=BATCH),
     # where the results go
     Option("out", Path, "Write one row per trial to FILE (.parquet or .csv)", _A, "out",
            role=OUTPUT),
@@ -299,8 +463,20 @@ OPTIONS: tuple[Option, ...] = (
     Option("config", Path, "TOML file of the same options (underscored keys)", _A, "config",
            role=OUTPUT),
     Option("config", Path, "TOML file of the same options", FLIGHTS, "config", role=OUTPUT),
-    Option("as_json", bool, "Print the summary as JSON", _ALL + _O, "as_json", flag="--json",
+    Option("out", Path, "Result folder", ("reproduce",), "write_outcome(folder)",
+           _constant(Path("results")), role=OUTPUT),
+    Option("out", Path, "Result folder (resumes when rerun)", ("sweep",), "sweep(out)",
+           _constant(Path("sweep")), role=OUTPUT),
+    Option("config", Path, "TOML file of fixed options (the set-up's keys; trials, seed, "
+           "workers as defaults)", _T, "config", role=OUTPUT),
+    Option("study", Path, "Optuna SQLite file FILE.db: the study resumes when rerun", _T,
+           "tune(storage)", shown="none, in memory", role=OUTPUT),
+    Option("out", Path, "One row per evaluation to FILE (.parquet or .csv)", _T, "out",
            role=OUTPUT),
+    Option("plot", Path, "Draw the history and the objective over the two most important "
+           "parameters to FILE (.png, .pdf, .svg)", _T, "plot", role=OUTPUT),
+    Option("as_json", bool, "Print the summary as JSON", (*_ALL, *_O, "tune"), "as_json",
+           flag="--json", role=OUTPUT),
     Option("record", Path, "Record snapshots of every trial to FILE.nc (netCDF)", _ALL, "record",
            role=OUTPUT),
     Option("record", Path, "Record snapshots of every trial to FILE.nc (one FILE-pointK.nc a "
@@ -319,7 +495,8 @@ OPTIONS: tuple[Option, ...] = (
            "--record-every steps)", _ALL, "view", role=OUTPUT),
     Option("plot", Path, "Draw phi against eta with error bars, chi and G to FILE", _O, "plot",
            role=OUTPUT),
-    Option("quiet", bool, "No progress bar", _ALL + _O, "quiet", role=OUTPUT),
+    Option("quiet", bool, "No progress bar", (*_ALL, *_O, "animate", "reproduce", "sweep", "tune"),
+           "quiet", role=OUTPUT),
 )  # fmt: skip
 
 

@@ -26,7 +26,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -96,6 +96,12 @@ class OrderPoint:
     moments: np.ndarray
     seconds: float
 
+    # The columns of a trial's row in every table (``--out``, sweeps): the
+    # columns of ``moments``, and the fields of the run (their types give the
+    # columns' types).
+    MOMENTS: ClassVar[tuple[str, ...]] = ("phi", "phi2", "phi4")
+    RUN: ClassVar[tuple[str, ...]] = ("transient", "steps", "every")
+
     @property
     def samples(self) -> int:
         """Samples of phi per trial."""
@@ -142,16 +148,12 @@ class OrderPoint:
                 "seed": self.seed,
                 "model": self.params.model,
                 "density": self.params.density,
-                "phi": self.moments[:, 0],
-                "phi2": self.moments[:, 1],
-                "phi4": self.moments[:, 2],
+                **{name: self.moments[:, j] for j, name in enumerate(self.MOMENTS)},
             }
         )
         for name, value in {
             **columns(self.params),
-            "transient": self.transient,
-            "steps": self.steps,
-            "every": self.every,
+            **{name: getattr(self, name) for name in self.RUN},
         }.items():
             rows[name] = value
         return rows

@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import math
 import numbers
+import re
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -84,6 +85,41 @@ def layer_weights(*weights: float) -> list[float]:
 MAX_HOPS = 100
 
 
+# Numbers as the command line, --set and hop_weights texts write them: ASCII
+# digits only (``float`` and ``int`` also take other scripts' digits, such as
+# full-width ones, and ``1_000``).
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+_REAL = re.compile(
+    r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf|infinity|nan)", re.IGNORECASE
+)
+
+
+def parse_integer(name: str, text: str) -> int:
+    """An integer written in ASCII digits (``"2.0"``, ``"1_000"``, full-width digits refused).
+
+    >>> parse_integer("hops", " 3 ")
+    3
+    >>> parse_integer("hops", "2.0")
+    Traceback (most recent call last):
+    ...
+    ValueError: hops: got '2.0', must be an integer
+    """
+    if not _INTEGER.fullmatch(text.strip()):
+        raise ValueError(f"{name}: got {text!r}, must be an integer")
+    return int(text)
+
+
+def parse_real(name: str, text: str) -> float:
+    """A number written in ASCII (``1e-3``, ``inf``, ``nan``; not ``1_000``, full-width digits).
+
+    >>> parse_real("noise", "1e-3"), parse_real("noise", "-inf")
+    (0.001, -inf)
+    """
+    if not _REAL.fullmatch(text.strip()):
+        raise ValueError(f"{name}: got {text!r}, must be a number")
+    return float(text)
+
+
 def parse_weights(name: str, text: str) -> tuple[float, ...]:
     """``"20,10,5,1"`` as floats (the CLI's and config files' spelling of hop weights).
 
@@ -91,7 +127,7 @@ def parse_weights(name: str, text: str) -> tuple[float, ...]:
     (20.0, 10.0, 5.0, 1.0)
     """
     try:
-        return tuple(float(part) for part in text.split(","))
+        return tuple(parse_real(name, part) for part in text.split(","))
     except ValueError:
         raise ValueError(
             f"{name}: got {text!r}, must be numbers separated by commas (k_0,k_1,...,k_H)"

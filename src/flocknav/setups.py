@@ -12,7 +12,13 @@ from dataclasses import replace
 from typing import Any
 
 from flocknav import options
-from flocknav.params import AlignmentParams, RunParams, box_for_density, check_real
+from flocknav.params import (
+    WEIGHT_NAMES,
+    AlignmentParams,
+    RunParams,
+    box_for_density,
+    check_real,
+)
 
 # The set-ups of config files and sweeps: the three commands, and the steady
 # states of flocknav order (one noise and one density a point).
@@ -43,6 +49,32 @@ def check_keys(kind: str, values: dict[str, Any], where: str) -> None:
         )
 
 
+def has_hop_weights(value: Any) -> bool:
+    """Whether a ``hop_weights`` value gives weights (None, ``""`` and ``()`` give none)."""
+    try:
+        return value is not None and len(value.strip() if isinstance(value, str) else value) > 0
+    except TypeError:
+        return False  # no weights at all: the parameter object refuses it in its own words
+
+
+def check_weights(values: dict[str, Any]) -> None:
+    """Refuse k_alpha, k_beta or k_gamma given together with hop_weights.
+
+    The parameter objects can only see a layer weight that differs from its
+    default; here a key that is given at all counts, so ``--k-alpha 10``
+    (the default, typed) with ``--hop-weights`` is refused too.
+    """
+    hop = values.get("hop_weights")
+    if not has_hop_weights(hop):
+        return  # the layer weights are k_alpha, k_beta, k_gamma
+    for name in WEIGHT_NAMES:
+        if name in values:
+            raise ValueError(
+                f"{name}: got {values[name]!r} together with hop_weights {hop!r}; give either "
+                f"hop_weights or {', '.join(WEIGHT_NAMES)}"
+            )
+
+
 def build(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
     """The set-up's objects.
 
@@ -53,6 +85,7 @@ def build(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
     if kind not in KINDS:
         raise ValueError(f"kind: got {kind!r}, must be one of {', '.join(KINDS)}")
     check_keys(kind, values, "options")
+    check_weights(values)
     values = dict(values)
     if kind == "align":
         return _align(values)

@@ -320,10 +320,11 @@ _ARROW = {"int": "int64", "float": "float64", "float | None": "float64", "bool":
 def _outcome_types(kind: str) -> list[tuple[str, str]]:
     """The outcome columns of a trial or flight row, typed from the result dataclass."""
     from flocknav.navigation import FlightResult
+    from flocknav.order import OrderPoint
     from flocknav.simulate import TrialResult
 
-    if kind == "order":  # a trial's time averages of phi, phi^2, phi^4
-        return [("phi", "float64"), ("phi2", "float64"), ("phi4", "float64")]
+    if kind == "order":  # a trial's time averages of phi, phi^2, phi^4 (float64 moments)
+        return [(name, "float64") for name in OrderPoint.MOMENTS]
     result = TrialResult if kind == "align" else FlightResult
     types = {f.name: str(f.type) for f in fields(result)}
     return [(name, _ARROW[types[name]]) for name in result.OUTCOME]
@@ -354,7 +355,10 @@ def _base_columns(kind: str) -> list[tuple[str, str]]:
         cols += [(f"dis_{k}", "float64"), (f"closest_approach_{k}", "float64")]
     cols += [(f.name, _ARROW[str(f.type)]) for model in _models(kind) for f in fields(model)]
     if kind == "order":
-        cols += [("transient", "int64"), ("steps", "int64"), ("every", "int64")]
+        from flocknav.order import OrderPoint
+
+        types = {f.name: str(f.type) for f in fields(OrderPoint)}
+        cols += [(name, _ARROW[types[name]]) for name in OrderPoint.RUN]
     return cols
 
 
@@ -435,10 +439,10 @@ def _outcome(kind: str, params: Any, extra: Any, seed: int, trial: int) -> dict[
         r = run_trial(params, extra, seed=seed, trial=trial)
         return r.outcome()
     if kind == "order":
-        from flocknav.order import trial_moments
+        from flocknav.order import OrderPoint, trial_moments
 
-        phi, phi2, phi4 = trial_moments(params, **extra, seed=seed, trial=trial)
-        return {"phi": float(phi), "phi2": float(phi2), "phi4": float(phi4)}
+        got = trial_moments(params, **extra, seed=seed, trial=trial)
+        return {name: float(value) for name, value in zip(OrderPoint.MOMENTS, got, strict=True)}
     f = run_flight(params, extra, seed=seed, trial=trial)
     out = f.outcome()
     for k in range(len(extra.obstacles)):

@@ -39,8 +39,10 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -48,8 +50,8 @@ import numpy as np
 
 from flocknav import options
 from flocknav.metrics import standard_error
-from flocknav.params import check_int
-from flocknav.setups import KEYS, build, check_keys
+from flocknav.params import WEIGHT_NAMES, check_int, parse_integer, parse_real
+from flocknav.setups import KEYS, build, check_keys, has_hop_weights
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -243,7 +245,7 @@ class Space:
 
 def _number(name: str, text: str) -> float:
     try:
-        value = float(text)
+        value = parse_real(name, text)
     except ValueError:
         raise ValueError(f"{name}: got bound {text!r}, must be a number") from None
     if not math.isfinite(value):
@@ -336,7 +338,31 @@ def parse_params(
                     raise ValueError(f"{name}: got scale {spec[2]!r}, must be log or linear")
                 log = spec[2] == "log"
         found.append(Param(name, low, high, log=log, integer=integer))
-    return Space(tuple(found), hop)
+    space = Space(tuple(found), hop)
+    _check_weight_sets(space, fixed)
+    return space
+
+
+def _check_weight_sets(space: Space, fixed: Mapping[str, Any]) -> None:
+    """Refuse hop weights and layer weights together, tuned or fixed: one set of weights."""
+    layer = [n for n in space.names if n in WEIGHT_NAMES]
+    either = f"tune either {HOP_WEIGHTS} or {', '.join(WEIGHT_NAMES)}"
+    if space.hop is not None and layer:
+        raise ValueError(f"params: got {HOP_WEIGHTS} and {layer[0]}, must {either} (one set of "
+                         "weights)")  # fmt: skip
+    if space.hop is not None:
+        given = [n for n in WEIGHT_NAMES if n in fixed]
+        if given:
+            raise ValueError(
+                f"{given[0]}: got {fixed[given[0]]!r} (--set/--config) while {HOP_WEIGHTS} is "
+                f"tuned, must not be given: the hop weights are the weights"
+            )
+    hop = fixed.get(HOP_WEIGHTS)
+    if layer and has_hop_weights(hop):
+        raise ValueError(
+            f"{HOP_WEIGHTS}: got {hop!r} (--set/--config) while {layer[0]} is tuned, must not be "
+            f"given: {either}"
+        )
 
 
 def parse_set(kind: str, items: Sequence[str]) -> dict[str, Any]:
@@ -357,9 +383,9 @@ def parse_set(kind: str, items: Sequence[str]) -> dict[str, Any]:
                          "0": False}  # fmt: skip
                 value: Any = flags[text.lower()]
             elif want is int:
-                value = int(text)
+                value = parse_integer(key, text)
             elif want is float:
-                value = float(text)
+                value = parse_real(key, text)
             else:
                 value = text
         except (KeyError, ValueError):
@@ -379,6 +405,8 @@ class Objective:
     """A statistic of one per-trial column, and whether to minimise or maximise it.
 
     ``censored``: a trial that did not converge counts as its ``max_steps``.
+    ``min_agents``: the fewest drones for which the column is defined (a
+    closest pair needs two).
     """
 
     name: str
@@ -387,6 +415,7 @@ class Objective:
     statistic: str = "mean"
     censored: bool = False
     help: str = ""
+    min_agents: int = 1
 
     def per_trial(self, frame: pd.DataFrame) -> np.ndarray:
         """The per-trial values (float, in trial order) of a sweep table."""
@@ -424,7 +453,7 @@ def _objectives() -> dict[str, dict[str, Objective]]:
         Objective("followers", "followers", "maximize",
                   help="mean followers in the informed drone's group at the end"),
         Objective("min_distance", "min_distance", "maximize",
-                  help="mean closest distance between two drones"),
+                  help="mean closest distance between two drones", min_agents=2),
         Objective("drone_collisions", "drone_collisions", "minimize",
                   help="mean pair-steps closer than safety"),
         Objective("obstacle_collisions", "obstacle_collisions", "minimize",
@@ -469,6 +498,28 @@ def objective_for(kind: str, name: str | None = None, direction: str | None = No
     return replace(chosen, direction=direction)
 
 
+def check_objective(kind: str, fixed: Mapping[str, Any], space: Space, goal: Objective) -> None:
+    """Refuse, before any work, an objective that no candidate could measure:
+    ``min_distance`` (a closest pair) of a single drone."""
+    if goal.min_agents <= 1:
+        return
+    need = f"needs agents >= {goal.min_agents}"
+    tuned = next((p for p in space.params if p.name == "agents"), None)
+    if tuned is not None:
+        if tuned.low < goal.min_agents:
+            raise ValueError(
+                f"objective: got {goal.name!r}, which {need}, but the bounds of agents start at "
+                f"{tuned.low:g}; start them at {goal.min_agents} or choose another objective"
+            )
+        return
+    agents = fixed.get("agents", options.default(kind, "agents"))
+    if agents < goal.min_agents:
+        raise ValueError(
+            f"objective: got {goal.name!r} with agents = {agents}, but it {need} (one drone has "
+            "no closest pair); give more agents or choose another objective"
+        )
+
+
 # --- evaluations ----------------------------------------------------------------
 
 
@@ -483,7 +534,8 @@ class Evaluation:
     @classmethod
     def of(cls, values: np.ndarray, objective: Objective) -> Evaluation:
         values = np.asarray(values, dtype=float)
-        return cls(objective.score(values), standard_error(values), tuple(values.tolist()))
+        with np.errstate(invalid="ignore", over="ignore"):  # inf is refused as not finite
+            return cls(objective.score(values), standard_error(values), tuple(values.tolist()))
 
 
 @dataclass(frozen=True, eq=False)
@@ -525,7 +577,31 @@ def storage_url(storage: str | Path | None) -> str | None:
     return f"sqlite:///{Path(text).resolve()}"
 
 
+@contextmanager
+def optuna_quiet() -> Iterator[None]:
+    """Silence, around a call into Optuna only, the warnings it gives about itself.
+
+    A short study makes its importances "equal" (``Target and region
+    quantiles select the same set of trials``), its samplers note
+    experimental and future features and their numerics warn: none of it is
+    about the user's set-up, so none of it reaches the terminal. Warnings
+    from anywhere else are untouched.
+    """
+    import optuna
+
+    with warnings.catch_warnings():
+        for category in (optuna.exceptions.ExperimentalWarning, FutureWarning, UserWarning,
+                         RuntimeWarning):  # fmt: skip
+            warnings.simplefilter("ignore", category)
+        yield
+
+
 def make_sampler(name: str, seed: int) -> Any:
+    with optuna_quiet():
+        return _sampler(name, seed)
+
+
+def _sampler(name: str, seed: int) -> Any:
     import optuna
 
     if name == "tpe":
@@ -560,12 +636,13 @@ def open_study(storage: str | Path | None, spec: Mapping[str, Any], direction: s
     url = storage_url(storage)
     want = _plain_json(dict(spec))
     try:
-        study = optuna.create_study(
-            storage=url,
-            study_name=STUDY_NAME,
-            direction=optuna.study.StudyDirection[direction.upper()],
-            load_if_exists=True,
-        )
+        with optuna_quiet():
+            study = optuna.create_study(
+                storage=url,
+                study_name=STUDY_NAME,
+                direction=optuna.study.StudyDirection[direction.upper()],
+                load_if_exists=True,
+            )
     except Exception as exc:  # not an SQLite file, a locked or unreadable one ...
         text = " ".join(str(exc).split(" [SQL")[0].split())[:200]
         what = f"{type(exc).__name__}: {text}"
@@ -582,7 +659,15 @@ def open_study(storage: str | Path | None, spec: Mapping[str, Any], direction: s
         study.set_user_attr("spec", want)
         return study
     if found != want:
-        keys = sorted(set(found) | set(want))
+        if found.get("kind") != want.get("kind"):
+            raise ValueError(
+                f"study: got {str(storage)!r}, a study made for flocknav tune "
+                f"{found.get('kind')}, not {want.get('kind')}; use a new --study file (or "
+                f"tune {found.get('kind')})"
+            )
+        # What a reader changes first: the objective decides the direction, and so on.
+        first = ("objective", "params", "fixed", "direction", "trials", "seed", "sampler")
+        keys = [*first, *sorted((set(found) | set(want)) - set(first))]
         key = next(k for k in keys if found.get(k) != want.get(k))
         raise ValueError(
             f"study: {str(storage)!r} holds a tuning with {key} = "
@@ -643,7 +728,7 @@ def optimise(
     # tuning a study at a time): it counts as interrupted, and its candidate is redrawn.
     for stale in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
         study._storage.set_trial_user_attr(stale._trial_id, "interrupted", True)
-        study.tell(stale.number, state=fail)
+        _tell(study, stale.number, state=fail)
 
     while True:
         trials = study.get_trials(deepcopy=False)
@@ -659,31 +744,38 @@ def optimise(
             )
         draws = sum(not t.user_attrs.get("interrupted", False) for t in trials)
         study.sampler = make_sampler(sampler, _sampler_seed(seed, draws))
-        trial = study.ask(distributions)
+        with optuna_quiet():
+            trial = study.ask(distributions)
         values = space.values(trial.params)
         try:
             result = evaluate(values)
         except KeyboardInterrupt:
             trial.set_user_attr("interrupted", True)
-            study.tell(trial, state=fail)
+            _tell(study, trial, state=fail)
             raise
         except ValueError as exc:
             trial.set_user_attr("error", str(exc))
             trial.set_user_attr("setup", values)
-            study.tell(trial, state=fail)
+            _tell(study, trial, state=fail)
             failures += 1
             continue
         if not math.isfinite(result.objective):
             trial.set_user_attr("error", f"objective: got {result.objective}, not finite")
             trial.set_user_attr("setup", values)
-            study.tell(trial, state=fail)
+            _tell(study, trial, state=fail)
             failures += 1
             continue
         failures = 0
         trial.set_user_attr("stderr", result.stderr)
         trial.set_user_attr("values", list(result.values))
         trial.set_user_attr("setup", values)
-        study.tell(trial, result.objective)
+        _tell(study, trial, result.objective)
+
+
+def _tell(study: Any, trial: Any, value: float | None = None, **state: Any) -> None:
+    """``study.tell``, whose sampler hook may warn about itself (:func:`optuna_quiet`)."""
+    with optuna_quiet():
+        study.tell(trial, value, **state)
 
 
 # --- the result -----------------------------------------------------------------
@@ -767,33 +859,66 @@ def _finite(value: Any) -> Any:
     return value
 
 
+@dataclass(frozen=True)
+class Record:
+    """One evaluation as a row of :meth:`TuneResult.table`; its fields are the table's
+    columns and their types (the tuned keys' values go after ``number``).
+
+    Attributes:
+        number: the evaluation's number in the study (0, 1, ...).
+        objective, stderr: its objective and std/sqrt(n) (NaN unless complete).
+        state: ``complete``, ``fail`` (an invalid candidate, or ``interrupted``) ...
+        duration: seconds it ran.
+        error: why it failed (empty when it did not).
+    """
+
+    number: int
+    objective: float
+    stderr: float
+    state: str
+    duration: float
+    error: str
+
+    @classmethod
+    def of(cls, trial: Any) -> Record:
+        stderr = trial.user_attrs.get("stderr")
+        interrupted = "interrupted" if trial.user_attrs.get("interrupted") else ""
+        return cls(
+            number=trial.number,
+            objective=math.nan if trial.value is None else float(trial.value),
+            stderr=math.nan if stderr is None else float(stderr),
+            state=trial.state.name.lower(),
+            duration=math.nan if trial.duration is None else trial.duration.total_seconds(),
+            error=trial.user_attrs.get("error", interrupted),
+        )
+
+
+_DTYPES = {"int": "int64", "float": "float64", "str": "object"}
+
+
 def evaluations_table(study: Any, space: Space) -> pd.DataFrame:
-    """Every evaluation of a study, in order (see :meth:`TuneResult.table`)."""
+    """Every evaluation of a study, in order (see :meth:`TuneResult.table`): the fields of
+    :class:`Record`, with the tuned values (and the hop ratios) after ``number``."""
     import pandas as pd
 
+    first, *rest = [f.name for f in fields(Record)]
+    ratios = space.hop.names if space.hop else []
     rows = []
     for t in study.get_trials(deepcopy=False):
-        row: dict[str, Any] = {"number": t.number}
+        record = Record.of(t)
         setup = t.user_attrs.get("setup") or {}
+        row: dict[str, Any] = {first: getattr(record, first)}
         for p in space.params:
             row[p.name] = setup.get(p.name, t.params.get(p.name))
         if space.hop is not None:
             row[HOP_WEIGHTS] = setup.get(HOP_WEIGHTS)
-            row |= {name: t.params.get(name) for name in space.hop.names}
-        duration = t.duration.total_seconds() if t.duration is not None else math.nan
-        stderr = t.user_attrs.get("stderr")
-        row |= {
-            "objective": math.nan if t.value is None else float(t.value),
-            "stderr": math.nan if stderr is None else float(stderr),
-            "state": t.state.name.lower(),
-            "duration": duration,
-            "error": t.user_attrs.get("error", "interrupted" if t.user_attrs.get(
-                "interrupted") else ""),
-        }  # fmt: skip
-        rows.append(row)
-    columns = ["number", *space.names, *(space.hop.names if space.hop else []),
-               "objective", "stderr", "state", "duration", "error"]  # fmt: skip
-    return pd.DataFrame(rows, columns=columns)
+            row |= {name: t.params.get(name) for name in ratios}
+        rows.append(row | {name: getattr(record, name) for name in rest})
+    table = pd.DataFrame(rows, columns=[first, *space.names, *ratios, *rest])
+    tuned = {p.name: "Int64" if p.integer else "float64" for p in space.params}
+    tuned |= {name: "float64" for name in ratios}
+    types = {f.name: _DTYPES[str(f.type)] for f in fields(Record)}
+    return table.astype({**types, **tuned})
 
 
 def default_values(kind: str, fixed: Mapping[str, Any], space: Space) -> dict[str, Any]:
@@ -850,17 +975,41 @@ def tune(
     for the whole study (None: all cores; 1: this process). The defaults are
     evaluated once on the same trials (kept in the study, so a resume does not
     rerun them). With ``storage`` (an SQLite file or URL) the study resumes.
+    This is ``prepare(...).run(...)``: :func:`prepare` checks everything first.
 
     >>> r = tune("align", {"agents": 20, "box": 2.2, "max_steps": 300}, "k_beta=1:9",
     ...          trials=2, budget=2)
     >>> r.evaluations, sorted(r.best), bool(r.objective <= r.table()["objective"].max())
     (2, ['k_beta'], True)
     """
-    from concurrent.futures import ProcessPoolExecutor
+    plan = prepare(
+        kind, fixed, params, objective, trials=trials, budget=budget, seed=seed,
+        workers=workers, storage=storage, sampler=sampler, direction=direction,
+    )  # fmt: skip
+    return plan.run(executor=executor, progress=progress)
 
-    from flocknav.sweeps import _kill, _worker_init, plan_workers
 
-    begin = time.perf_counter()
+def prepare(
+    kind: str,
+    fixed: Mapping[str, Any] | None,
+    params: str | Sequence[str | Param | HopRatios] | Space,
+    objective: str | None,
+    *,
+    trials: int,
+    budget: int,
+    seed: int,
+    workers: int | None,
+    storage: str | Path | None,
+    sampler: str,
+    direction: str | None,
+) -> Tuning:
+    """A :class:`Tuning`, checked in full before any work (the arguments as :func:`tune`'s).
+
+    Everything is checked once, here: the set-up and its fixed keys, the
+    space, the objective (and that the set-up can measure it), the batch, the
+    sampler, and the study file, which is opened (a file made for another
+    tuning is refused). Raises ``ValueError`` with one line.
+    """
     if kind not in KINDS:
         raise ValueError(f"kind: got {kind!r}, must be one of {', '.join(KINDS)}")
     fixed = dict(fixed or {})
@@ -874,6 +1023,7 @@ def tune(
     if workers is not None:
         check_int("workers", workers, minimum=1)
     check_setup(kind, fixed, space)
+    check_objective(kind, fixed, space, goal)
     try:
         defaults: dict[str, Any] | None = default_values(kind, fixed, space)
         no_default = ""
@@ -882,57 +1032,102 @@ def tune(
     study = open_study(
         storage, study_spec(kind, fixed, space, goal, trials, seed, sampler), goal.direction
     )
-    pool = None
-    if executor is None:
-        count = plan_workers(workers, trials)[0]
-        if count > 1:
-            pool = ProcessPoolExecutor(count, initializer=_worker_init, initargs=(os.getpid(),))
-    else:
-        count = workers or os.cpu_count() or 1
-    evaluate = Evaluator(kind, fixed, goal, trials, seed, executor or pool,
-                         chunk=-(-trials // (2 * count)) if count > 1 else trials)  # fmt: skip
-    try:
-        baseline = study.user_attrs.get("default")
-        if baseline is None and defaults is None:
-            baseline = {"error": no_default}
-            study.set_user_attr("default", baseline)
-        elif baseline is None:
-            got = evaluate({})
-            baseline = {"objective": got.objective, "stderr": got.stderr,
-                        "values": list(got.values)}  # fmt: skip
-            study.set_user_attr("default", baseline)
-        optimise(space, evaluate, budget=budget, seed=seed, sampler=sampler,
-                 direction=goal.direction, study=study, progress=progress)  # fmt: skip
-    except BaseException:
+    return Tuning(kind, fixed, space, goal, trials, budget, seed, workers, sampler, study,
+                  defaults, no_default)  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class Tuning:
+    """A checked tuning with its study open (made by :func:`prepare`); :meth:`run` runs it.
+
+    Attributes:
+        kind, fixed, space: the set-up, its fixed keys and what is tuned.
+        goal: the objective, with its direction.
+        trials, budget, seed, workers, sampler: as :func:`tune` takes them.
+        study: the Optuna study (in memory, or in the storage given).
+        defaults: the tuned keys' default values, None where ``fixed`` alone
+            is no set-up (``no_default`` says why).
+    """
+
+    kind: str
+    fixed: dict[str, Any]
+    space: Space
+    goal: Objective
+    trials: int
+    budget: int
+    seed: int
+    workers: int | None
+    sampler: str
+    study: Any = field(repr=False)
+    defaults: dict[str, Any] | None = None
+    no_default: str = ""
+
+    def run(
+        self,
+        executor: Any = None,
+        progress: Callable[[int, int, float | None], None] | None = None,
+    ) -> TuneResult:
+        """Evaluate the defaults (once a study) and optimise until the budget is complete."""
+        from concurrent.futures import ProcessPoolExecutor
+
+        from flocknav.sweeps import _kill, _worker_init, plan_workers
+
+        begin = time.perf_counter()
+        study, trials = self.study, self.trials
+        pool = None
+        if executor is None:
+            count = plan_workers(self.workers, trials)[0]
+            if count > 1:
+                pool = ProcessPoolExecutor(count, initializer=_worker_init,
+                                           initargs=(os.getpid(),))  # fmt: skip
+        else:
+            count = self.workers or os.cpu_count() or 1
+        evaluate = Evaluator(self.kind, self.fixed, self.goal, trials, self.seed, executor or pool,
+                             chunk=-(-trials // (2 * count)) if count > 1 else trials)  # fmt: skip
+        try:
+            baseline = study.user_attrs.get("default")
+            if baseline is None and self.defaults is None:
+                baseline = {"error": self.no_default}
+                study.set_user_attr("default", baseline)
+            elif baseline is None:
+                got = evaluate({})
+                baseline = {"objective": got.objective, "stderr": got.stderr,
+                            "values": list(got.values)}  # fmt: skip
+                study.set_user_attr("default", baseline)
+            optimise(self.space, evaluate, budget=self.budget, seed=self.seed,
+                     sampler=self.sampler, direction=self.goal.direction, study=study,
+                     progress=progress)  # fmt: skip
+        except BaseException:
+            if pool is not None:
+                _kill(pool)
+            raise
         if pool is not None:
-            _kill(pool)
-        raise
-    if pool is not None:
-        pool.shutdown()
-    best = study.best_trial
-    ours = np.array(best.user_attrs["values"], dtype=float)
-    theirs = np.array(baseline.get("values", [math.nan] * len(ours)), dtype=float)
-    nan = math.nan
-    return TuneResult(
-        kind=kind,
-        objective_name=goal.name,
-        direction=goal.direction,
-        best=dict(best.user_attrs["setup"]),
-        objective=float(best.value),
-        stderr=float(best.user_attrs["stderr"]),
-        evaluations=len(completed(study)),
-        default=defaults or {},
-        default_objective=float(baseline.get("objective", nan)),
-        default_stderr=float(baseline.get("stderr", nan)),
-        difference=float(best.value) - float(baseline.get("objective", nan)),
-        difference_stderr=standard_error(ours - theirs),
-        default_error=baseline.get("error", ""),
-        trials=trials,
-        seed=seed,
-        seconds=time.perf_counter() - begin,
-        space=space,
-        study=study,
-    )
+            pool.shutdown()
+        best = study.best_trial
+        ours = np.array(best.user_attrs["values"], dtype=float)
+        theirs = np.array(baseline.get("values", [math.nan] * len(ours)), dtype=float)
+        nan = math.nan
+        difference_stderr = standard_error(ours - theirs)
+        return TuneResult(
+            kind=self.kind,
+            objective_name=self.goal.name,
+            direction=self.goal.direction,
+            best=dict(best.user_attrs["setup"]),
+            objective=float(best.value),
+            stderr=float(best.user_attrs["stderr"]),
+            evaluations=len(completed(study)),
+            default=self.defaults or {},
+            default_objective=float(baseline.get("objective", nan)),
+            default_stderr=float(baseline.get("stderr", nan)),
+            difference=float(best.value) - float(baseline.get("objective", nan)),
+            difference_stderr=difference_stderr,
+            default_error=baseline.get("error", ""),
+            trials=trials,
+            seed=self.seed,
+            seconds=time.perf_counter() - begin,
+            space=self.space,
+            study=study,
+        )
 
 
 def study_spec(
@@ -1066,7 +1261,8 @@ def _important(result: TuneResult) -> list[str]:
     try:
         import optuna
 
-        ranked = list(optuna.importance.get_param_importances(result.study))
+        with optuna_quiet():
+            ranked = list(optuna.importance.get_param_importances(result.study))
         return ranked[:2] if len(ranked) >= 2 else names[:2]
     except Exception:  # too few evaluations, constant objective ...
         return names[:2]
@@ -1081,8 +1277,11 @@ __all__ = [
     "HopRatios",
     "Objective",
     "Param",
+    "Record",
     "Space",
     "TuneResult",
+    "Tuning",
+    "check_objective",
     "default_values",
     "figure",
     "format_weights",
@@ -1090,8 +1289,10 @@ __all__ = [
     "objective_for",
     "open_study",
     "optimise",
+    "optuna_quiet",
     "parse_params",
     "parse_set",
+    "prepare",
     "study_spec",
     "tune",
 ]
