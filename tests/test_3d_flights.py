@@ -432,10 +432,9 @@ def _one_line(excinfo):
          "scenario: got a 2D scenario"),
         (lambda: run_flight(FlockingParams(), avoidance_scenario(3)),
          "scenario: got a 3D scenario"),
-        (lambda: FlockingParams(dim=3, a_max=0.01), "a_max: got 0.01, real-world conditions"),
-        (lambda: FlockingParams(dim=3, p_loss=0.1), "p_loss"),
+        (lambda: FlockingParams(dim=3, a_max=0.0), "a_max: got 0.0, must be a number > 0"),
+        (lambda: FlockingParams(dim=3, p_loss=1.1), "p_loss"),
         (lambda: FlockingParams(dim=4), "dim: got 4, must be 2 or 3"),
-        (lambda: run_flight(FlockingParams(dim=3), record_every=1), "record_every"),
         (lambda: Sphere((0.0, 0.0), 1.0), "obstacle.center"),
         (lambda: HalfSpace((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), "obstacle.normal"),
         (lambda: replace(avoidance_scenario(3), start_region=(0.0, 0.0, 1.0, 1.0)),
@@ -467,8 +466,7 @@ def test_the_commands_fly_their_default_3d_scenarios(command):
 @pytest.mark.parametrize(
     ("args", "words"),
     [
-        (["navigate", "--dim", "3", "--a-max", "0.01"], "a_max"),
-        (["avoid", "--dim", "3", "--record", "x.nc"], "record_every"),
+        (["navigate", "--dim", "3", "--a-max", "0"], "a_max"),
         (["navigate", "--altitude", "3"], "altitude"),
     ],
 )

@@ -3,7 +3,8 @@
 Each frame shows the drones coloured by layer, the step, the consistency
 degree and the layer counts; a 3D recording is drawn as 3D arrows in the
 cube, in a fixed view or one that turns once around the vertical axis over
-the animation (``rotate``). Files are written to a temporary name and
+the animation (``rotate``); a 3D flight's frames also show its obstacles and
+path, in one view of the whole flight. Files are written to a temporary name and
 renamed when complete, so a failed or interrupted render leaves nothing.
 """
 
@@ -145,15 +146,22 @@ def _animate3d(
     progress: Callable[[int], None] | None,
     rotate: bool,
 ) -> int:
-    """:func:`animate` of a 3D recording: 3D arrows in a fixed or turning view."""
+    """:func:`animate` of a 3D recording: 3D arrows in a fixed or turning view (a flight's
+    with its obstacles and path); Deg against :meth:`Trajectory.reference_vector`."""
     import matplotlib.pyplot as plt
 
-    from flocknav.plots import VIEW_3D, _span3, quiver3d
+    from flocknav.plots import VIEW_3D, quiver3d, scene_limits3
     from flocknav.state import consistency_3d
 
     i = traj._index(trial)
     pos, e = traj.positions(trial), traj.directions(trial)
-    limits = _span3(pos, traj.box)  # one view for the whole run
+    path, obstacles = None, ()
+    if traj.kind != "align":
+        from flocknav.scenarios.serialise import scenario_from_dict
+
+        scenario = scenario_from_dict(traj.config["scenario"])
+        path, obstacles = scenario.path, scenario.obstacles
+    limits = scene_limits3(pos, traj.box, path, obstacles)  # one view for the whole run
     reference = traj.reference_vector()
     hops = traj.hops
     names = [name for name, _ in layer_styles(hops).values()]
@@ -165,7 +173,8 @@ def _animate3d(
             for n, s in enumerate(picks):
                 ax.clear()
                 lay = traj.layer[i, s]
-                quiver3d(pos[s], e[s], lay, box=traj.box, hops=hops, limits=limits, ax=ax)
+                quiver3d(pos[s], e[s], lay, box=traj.box, hops=hops, limits=limits,
+                         obstacles=obstacles, path=path, ax=ax)  # fmt: skip
                 turn = 360.0 * n / len(picks) if rotate else 0.0
                 ax.view_init(elev=VIEW_3D[0], azim=VIEW_3D[1] + turn)
                 deg = consistency_3d(e[s], reference, lay == 1)

@@ -27,6 +27,13 @@ are the engine's and the flight is the engine's flight, to rounding (the
 sums are added in another order). With lost or late messages each drone
 decides from what it has: the hierarchy is decentralised (SPEC section 13).
 
+In 3D (the 3D engine's flight, ``kernels.space3d.fly3``; docs/3d.md) every
+position and heading is a 3-vector: a :class:`DroneState` and a
+:class:`Message` carry ``z`` and ``w`` (the heading's third component), the
+mission's waypoints are (x, y, z), its constant heading a unit 3-vector, its
+obstacles 3D, and the noise of a step is the pair ``(c, phi)`` of the
+spherical cap (docs/3d.md).
+
 >>> from flocknav.navigation import FlockingParams
 >>> config = DroneConfig.from_params(FlockingParams())
 >>> alpha = DroneState.start(0, (0.0, 0.0), 0.0, Mission(knows_path=True, heading=0.0))
@@ -50,7 +57,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from flocknav.navigation import FlockingParams, Scenario
-    from flocknav.scenarios.obstacles import Obstacle
+    from flocknav.scenarios.obstacles import Obstacle, Obstacle3
 
 __all__ = [
     "Command",
@@ -101,6 +108,16 @@ def _pair(name: str, value: Any) -> tuple[float, float]:
     return _real(name, a), _real(name, b)
 
 
+def _size(value: Any) -> int:
+    """The length of a sequence (a point), or -1 for anything else."""
+    if isinstance(value, str):
+        return -1
+    try:
+        return len(value)
+    except TypeError:
+        return -1
+
+
 def _minimum_image(d: float, box: float) -> float:
     """The engine's minimum image of one displacement component (box 0: the open plane)."""
     if box > 0.0:
@@ -127,6 +144,79 @@ def _turn(a: float, b: float, dt: float) -> tuple[float, float]:
     return a * cd - b * sd, a * sd + b * cd
 
 
+# --- 3D vectors, as the 3D engine computes them (kernels/space3d.py) ---------------
+
+Vector3 = tuple[float, float, float]
+
+
+def _vector(name: str, value: Any, unit: bool = False) -> Vector3:
+    """``value`` as three finite floats; ``unit``: of length 1 (to 1e-9)."""
+    try:
+        a, b, c = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: got {value!r}, must be 3 numbers (x, y, z)") from None
+    out = (_real(name, a), _real(name, b), _real(name, c))
+    if unit and abs(math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2) - 1.0) > 1e-9:
+        raise ValueError(f"{name}: got {value!r}, must be a unit vector")
+    return out
+
+
+def _unit3(a: float, b: float, c: float, keep: Vector3) -> Vector3:
+    """``(a, b, c)`` normalised (scaled first: no underflow); ``keep`` when it is 0."""
+    if a == 0.0 and b == 0.0 and c == 0.0:
+        return keep
+    m = max(abs(a), abs(b), abs(c))
+    a /= m
+    b /= m
+    c /= m
+    h = math.sqrt(a * a + b * b + c * c)
+    return a / h, b / h, c / h
+
+
+def _norm3(a: float, b: float, c: float) -> float:
+    """``|(a, b, c)|`` without underflow or overflow of the squares."""
+    n2 = a * a + b * b + c * c
+    if 1e-290 < n2 < 1e290:
+        return math.sqrt(n2)
+    m = max(abs(a), abs(b), abs(c))
+    if m == 0.0:
+        return 0.0
+    a /= m
+    b /= m
+    c /= m
+    return m * math.sqrt(a * a + b * b + c * c)
+
+
+def _basis(ux: float, uy: float, uz: float) -> tuple[Vector3, Vector3]:
+    """An orthonormal basis of the plane normal to the unit u (Duff et al. 2017)."""
+    sign = math.copysign(1.0, uz)
+    a = -1.0 / (sign + uz)
+    b = ux * uy * a
+    return (1.0 + sign * ux * ux * a, sign * b, -sign * ux), (b, sign + uy * uy * a, -uy)
+
+
+def _cap_turn(u: Vector3, c: float, phi: float) -> Vector3:
+    """The unit vector at polar angle arccos(c) and azimuth phi around u (the 3D noise)."""
+    ux, uy, uz = u
+    t1, t2 = _basis(ux, uy, uz)
+    st = math.sqrt(max(0.0, 1.0 - c * c))
+    a = st * math.cos(phi)
+    b = st * math.sin(phi)
+    return (a * t1[0] + b * t2[0] + c * ux, a * t1[1] + b * t2[1] + c * uy,
+            a * t1[2] + b * t2[2] + c * uz)  # fmt: skip
+
+
+def _tilt(e: Vector3, t: float, phi: float) -> Vector3:
+    """The unit vector at the angle t from the unit e, towards the azimuth phi of the basis."""
+    ex, ey, ez = e
+    t1, t2 = _basis(ex, ey, ez)
+    ct = math.cos(t)
+    a = math.sin(t) * math.cos(phi)
+    b = math.sin(t) * math.sin(phi)
+    return (a * t1[0] + b * t2[0] + ct * ex, a * t1[1] + b * t2[1] + ct * ey,
+            a * t1[2] + b * t2[2] + ct * ez)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class DroneConfig:
     """What every drone of the swarm is configured with: the flocking algorithm's constants.
@@ -147,7 +237,9 @@ class DroneConfig:
         box: the side of the periodic box (displacements are minimum
             images), or None for the open plane (the paper's flights).
         noise: eta; the turn a step's :func:`step` is given should be drawn
-            uniform on [-eta/2, eta/2] (the controller does not draw it).
+            uniform on [-eta/2, eta/2] (the controller does not draw it); in
+            3D the pair ``(c, phi)``: c uniform on [cos(eta/2), 1] (on
+            [-1, 1] for eta >= 2 pi), phi uniform on [0, 2 pi).
         max_neighbours: use at most the nearest this many messages received
             in range (:attr:`reach`), by distance then sender id; 0: all.
     """
@@ -252,41 +344,64 @@ class Mission:
     Attributes:
         knows_path: whether the drone is informed (it flies the path as an
             alpha drone).
-        waypoints: the path's waypoints, flown in order (docs/model.md 6.1);
-            empty: fly the constant ``heading``.
+        waypoints: the path's waypoints, flown in order (docs/model.md 6.1),
+            (x, y), or (x, y, z) in 3D, all of one dimension; empty: fly the
+            constant ``heading``.
         closed: whether the path loops back to its first waypoint.
-        heading: the constant heading flown without waypoints (radians).
+        heading: the constant heading flown without waypoints (radians); in
+            3D a unit 3-vector, or an angle: the azimuth of a heading in the
+            x-y plane.
         target, arrivals: the current waypoint and the waypoints reached so
             far (the path's bookkeeping, advanced by :func:`step`).
         obstacles: the obstacles the drone can sense (a
             :class:`~flocknav.scenarios.HalfPlane`, ``Disc`` or ``Segment``
-            each): :func:`sense` reads them at the drone's position.
+            each; in 3D a ``HalfSpace``, ``Sphere`` or ``Cylinder``):
+            :func:`sense` reads them at the drone's position.
     """
 
     knows_path: bool = False
-    waypoints: tuple[tuple[float, float], ...] = ()
+    waypoints: tuple[tuple[float, ...], ...] = ()
     closed: bool = True
-    heading: float = 0.0
+    heading: float | Vector3 = 0.0
     target: int = 0
     arrivals: int = 0
-    obstacles: tuple[Obstacle, ...] = ()
+    obstacles: tuple[Obstacle | Obstacle3, ...] = ()
 
     def __post_init__(self) -> None:
         _bool("knows_path", self.knows_path)
         _bool("closed", self.closed)
-        object.__setattr__(self, "heading", _real("heading", self.heading))
-        points = tuple(_pair(f"waypoints[{k}]", p) for k, p in enumerate(self.waypoints))
+        if isinstance(self.heading, numbers.Real):
+            object.__setattr__(self, "heading", _real("heading", self.heading))
+        else:
+            object.__setattr__(self, "heading", _vector("heading", self.heading, unit=True))
+        points: tuple[tuple[float, ...], ...] = ()
+        if self.waypoints:
+            three = _size(self.waypoints[0]) == 3
+            points = tuple(
+                (_vector if three else _pair)(f"waypoints[{k}]", p)
+                for k, p in enumerate(self.waypoints)
+            )
         object.__setattr__(self, "waypoints", points)
         _int("target", self.target, 0)
         _int("arrivals", self.arrivals, 0)
         if points and self.target >= len(points):
             raise ValueError(f"target: got {self.target}, must be < {len(points)} (the waypoints)")
-        from flocknav.scenarios.obstacles import Disc, HalfPlane, Segment
+        from flocknav.scenarios.obstacles import (
+            Cylinder,
+            Disc,
+            HalfPlane,
+            HalfSpace,
+            Segment,
+            Sphere,
+        )
 
         obstacles = tuple(self.obstacles)
         for k, o in enumerate(obstacles):
-            if not isinstance(o, HalfPlane | Disc | Segment):
-                raise ValueError(f"obstacles[{k}]: got {o!r}, must be HalfPlane, Disc or Segment")
+            if not isinstance(o, HalfPlane | Disc | Segment | HalfSpace | Sphere | Cylinder):
+                raise ValueError(
+                    f"obstacles[{k}]: got {o!r}, must be HalfPlane, Disc or Segment (2D), "
+                    "HalfSpace, Sphere or Cylinder (3D)"
+                )
         object.__setattr__(self, "obstacles", obstacles)
 
     @classmethod
@@ -297,7 +412,24 @@ class Mission:
         path = scenario.path
         if isinstance(path, Waypoints):
             return cls(knows_path, path.points, path.closed, 0.0, 0, 0, scenario.obstacles)
-        return cls(knows_path, (), True, path.heading, 0, 0, scenario.obstacles)
+        heading = path.vector if scenario.dim == 3 else path.heading
+        return cls(knows_path, (), True, heading, 0, 0, scenario.obstacles)
+
+    def check_dim(self, dim: int) -> None:
+        """Refuse, in one line, waypoints, a heading or obstacles of another dimension."""
+        if self.waypoints and len(self.waypoints[0]) != dim:
+            raise ValueError(
+                f"mission.waypoints: got {len(self.waypoints[0])}D points, must be {dim}D like "
+                "the drone"
+            )
+        if dim == 2 and not isinstance(self.heading, float):
+            raise ValueError(f"mission.heading: got {self.heading!r}, must be an angle in 2D")
+        for k, o in enumerate(self.obstacles):
+            if o.dim != dim:
+                raise ValueError(
+                    f"mission.obstacles[{k}]: got a {o.dim}D {type(o).__name__}, must be {dim}D "
+                    "like the drone"
+                )
 
 
 @dataclass(frozen=True)
@@ -310,6 +442,8 @@ class DroneState:
         u, v: its heading as a unit vector (the direction of its last
             velocity); :attr:`heading` is the angle.
         mission: what it knows of the task.
+        z, w: in 3D, the third coordinate of the position and of the unit
+            heading ``(u, v, w)``; None (both) in 2D.
     """
 
     drone: int
@@ -318,30 +452,75 @@ class DroneState:
     u: float
     v: float
     mission: Mission = field(default_factory=Mission)
+    z: float | None = None
+    w: float | None = None
 
     def __post_init__(self) -> None:
         _int("drone", self.drone, 0)
         for name in ("x", "y", "u", "v"):
             object.__setattr__(self, name, _real(name, getattr(self, name)))
-        norm = math.hypot(self.u, self.v)
-        if abs(norm - 1.0) > 1e-9:
-            raise ValueError(f"u, v: got ({self.u}, {self.v}), must be a unit vector")
+        _third(self)
+        if self.w is None:
+            norm = math.hypot(self.u, self.v)
+            if abs(norm - 1.0) > 1e-9:
+                raise ValueError(f"u, v: got ({self.u}, {self.v}), must be a unit vector")
+        elif abs(math.sqrt(self.u**2 + self.v**2 + self.w**2) - 1.0) > 1e-9:
+            raise ValueError(f"u, v, w: got ({self.u}, {self.v}, {self.w}), must be a unit vector")
         if not isinstance(self.mission, Mission):
             raise ValueError(f"mission: got {self.mission!r}, must be a Mission")
+        self.mission.check_dim(self.dim)
 
     @classmethod
     def start(
-        cls, drone: int, position: Sequence[float], heading: float, mission: Mission | None = None
+        cls,
+        drone: int,
+        position: Sequence[float],
+        heading: float | Sequence[float],
+        mission: Mission | None = None,
     ) -> DroneState:
-        """A drone at ``position`` flying the angle ``heading`` (radians)."""
+        """A drone at ``position`` flying the angle ``heading`` (radians).
+
+        In 3D: ``position`` (x, y, z) and ``heading`` a unit 3-vector.
+        """
+        mission = Mission() if mission is None else mission
+        if _size(position) == 3:
+            x, y, z = _vector("position", position)
+            u, v, w = _vector("heading", heading, unit=True)
+            return cls(drone, x, y, u, v, mission, z, w)
         x, y = _pair("position", position)
         t = _real("heading", heading)
-        return cls(drone, x, y, math.cos(t), math.sin(t), Mission() if mission is None else mission)
+        return cls(drone, x, y, math.cos(t), math.sin(t), mission)
+
+    @property
+    def dim(self) -> int:
+        """2, or 3 for a drone in 3D (``z`` and ``w`` given)."""
+        return 2 if self.z is None else 3
 
     @property
     def heading(self) -> float:
-        """The heading angle in (-pi, pi]."""
+        """The heading angle in (-pi, pi] (in 3D: the azimuth of the unit heading)."""
         return math.atan2(self.v, self.u)
+
+    @property
+    def position(self) -> tuple[float, ...]:
+        """``(x, y)``, or ``(x, y, z)`` in 3D."""
+        return (self.x, self.y) if self.z is None else (self.x, self.y, self.z)
+
+    @property
+    def direction(self) -> tuple[float, ...]:
+        """The unit heading ``(u, v)``, or ``(u, v, w)`` in 3D."""
+        return (self.u, self.v) if self.w is None else (self.u, self.v, self.w)
+
+
+def _third(obj: Any) -> None:
+    """Check ``z`` and ``w`` of a state or message: both None (2D) or both finite (3D)."""
+    if (obj.z is None) != (obj.w is None):
+        raise ValueError(
+            f"z, w: got ({obj.z!r}, {obj.w!r}), must both be numbers (3D) or both None (2D)"
+        )
+    if obj.z is not None:
+        object.__setattr__(obj, "z", _real("z", obj.z))
+        object.__setattr__(obj, "w", _real("w", obj.w))
 
 
 @dataclass(frozen=True)
@@ -354,6 +533,8 @@ class Message:
         layer: its layer code as far as it knows: 1 alpha (it knows the
             path, or with regulation detects an obstacle), 2 beta, 3 gamma
             (H = 2), or 1 + its hop count to an alpha drone, up to H + 1.
+        z, w: in 3D, the third coordinate of the position and of the unit
+            heading; None (both) in 2D.
     """
 
     sender: int
@@ -362,12 +543,20 @@ class Message:
     u: float
     v: float
     layer: int
+    z: float | None = None
+    w: float | None = None
 
     def __post_init__(self) -> None:
         _int("sender", self.sender, 0)
         for name in ("x", "y", "u", "v"):
             object.__setattr__(self, name, _real(name, getattr(self, name)))
         _int("layer", self.layer, 1)
+        _third(self)
+
+    @property
+    def dim(self) -> int:
+        """2, or 3 for a 3D message."""
+        return 2 if self.z is None else 3
 
     @property
     def alpha(self) -> bool:
@@ -382,22 +571,33 @@ class Reading:
     Attributes:
         distance: the signed distance to its boundary (negative inside).
         detection: it is detected when ``distance <= detection``.
-        heading: the fixed avoidance heading, or None to fly along the boundary.
+        heading: the fixed avoidance heading, or None to fly along the
+            boundary (in 3D a unit 3-vector or None).
         tangent: a unit vector along the boundary at the nearest point (used
             when ``heading`` is None: the drone takes the sense closer to its
             heading).
+        normal: in 3D (None in 2D), the outward unit normal of the surface at
+            its nearest point: the drone flies along the surface by
+            projecting its heading on the tangent plane (docs/3d.md).
     """
 
     distance: float
     detection: float
-    heading: float | None = None
+    heading: float | Vector3 | None = None
     tangent: tuple[float, float] = (1.0, 0.0)
+    normal: Vector3 | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance", _real("distance", self.distance))
         object.__setattr__(self, "detection", _real("detection", self.detection, positive=True))
+        three = self.normal is not None
+        if three:
+            object.__setattr__(self, "normal", _vector("normal", self.normal, unit=True))
         if self.heading is not None:
-            object.__setattr__(self, "heading", _real("heading", self.heading))
+            if three:
+                object.__setattr__(self, "heading", _vector("heading", self.heading, unit=True))
+            else:
+                object.__setattr__(self, "heading", _real("heading", self.heading))
         object.__setattr__(self, "tangent", _pair("tangent", self.tangent))
 
 
@@ -413,6 +613,7 @@ class Command:
         state: its state at the next step, having flown the command (the
             position moved by ``(vx, vy)``, wrapped in the periodic box; the
             heading the direction of the velocity; the path advanced).
+        vz: in 3D, the third component of the velocity command (None in 2D).
     """
 
     vx: float
@@ -421,6 +622,7 @@ class Command:
     alpha: bool
     detects: bool
     state: DroneState
+    vz: float | None = None
 
 
 def sense(state: DroneState) -> tuple[Reading, ...]:
@@ -428,8 +630,12 @@ def sense(state: DroneState) -> tuple[Reading, ...]:
 
     A drone with a real sensor builds its :class:`Reading` objects itself and
     passes them to :func:`announce` and :func:`step` instead. (Obstacles are
-    not periodic, as in the engine.)
+    not periodic, as in the engine.) In 3D the readings carry the surface's
+    outward ``normal`` (a sphere's at its centre: +z; a cylinder's on its
+    axis: +x, as the 3D engine's).
     """
+    if state.dim == 3:
+        return _sense3(state)
     out = []
     x, y = state.x, state.y
     for o in state.mission.obstacles:
@@ -455,6 +661,59 @@ def sense(state: DroneState) -> tuple[Reading, ...]:
     return tuple(out)
 
 
+def _sense3(state: DroneState) -> tuple[Reading, ...]:
+    out = []
+    x, y, z = state.x, state.y, float(state.z or 0.0)
+    for o in state.mission.obstacles:
+        g = o.geometry()
+        normal: Vector3
+        if o.kind == 0:  # half-space: (point, unit normal into free space)
+            d = (x - g[0]) * g[3] + (y - g[1]) * g[4] + (z - g[2]) * g[5]
+            normal = (g[3], g[4], g[5])
+        elif o.kind == 1:  # sphere: (centre, radius)
+            dx, dy, dz = x - g[0], y - g[1], z - g[2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz) - g[3]
+            normal = _unit3(dx, dy, dz, (0.0, 0.0, 1.0))
+        else:  # vertical cylinder: (centre x, y, radius)
+            d = math.hypot(x - g[0], y - g[1]) - g[2]
+            a, b, _ = _unit3(x - g[0], y - g[1], 0.0, (1.0, 0.0, 0.0))
+            normal = (a, b, 0.0)
+        out.append(Reading(d, o.detection, o.heading, normal=normal))
+    return tuple(out)
+
+
+def _avoidance3(readings: Sequence[Reading], e: Vector3) -> Vector3 | None:
+    """The 3D avoidance heading of the nearest detected obstacle (docs/3d.md), or None.
+
+    Its fixed heading, or the heading projected on the tangent plane (its length
+    squared <= 1e-24: the tangent direction closest to +z; that 0 too: the first
+    vector of the plane's basis).
+    """
+    best = math.inf
+    heading: Vector3 | None = None
+    for r in readings:
+        if r.distance <= r.detection and r.distance < best:
+            best = r.distance
+            if r.normal is None:
+                raise ValueError("readings: got a 2D reading (no normal), must be 3D (the drone)")
+            if r.heading is not None:
+                heading = _vector("readings: heading", r.heading)
+                continue
+            nx, ny, nz = r.normal
+            ex, ey, ez = e
+            d = ex * nx + ey * ny + ez * nz
+            tx, ty, tz = ex - d * nx, ey - d * ny, ez - d * nz
+            if tx * tx + ty * ty + tz * tz > 1e-24:
+                heading = _unit3(tx, ty, tz, (0.0, 0.0, 1.0))
+                continue
+            tx, ty, tz = -nz * nx, -nz * ny, 1.0 - nz * nz
+            if tx * tx + ty * ty + tz * tz > 1e-24:
+                heading = _unit3(tx, ty, tz, (0.0, 0.0, 1.0))
+                continue
+            heading = _basis(nx, ny, nz)[0]
+    return heading
+
+
 def _avoidance(readings: Sequence[Reading], u: float, v: float) -> float | None:
     """The avoidance heading of the nearest detected obstacle, or None when none is detected."""
     best = math.inf
@@ -462,7 +721,9 @@ def _avoidance(readings: Sequence[Reading], u: float, v: float) -> float | None:
     for r in readings:
         if r.distance <= r.detection and r.distance < best:
             best = r.distance
-            if r.heading is not None:
+            if r.normal is not None:
+                raise ValueError("readings: got a 3D reading (a normal), must be 2D like the drone")
+            if isinstance(r.heading, float):
                 heading = r.heading
             else:
                 tx, ty = r.tangent
@@ -477,14 +738,39 @@ def _readings(state: DroneState, readings: Sequence[Reading] | None) -> Sequence
     return sense(state) if readings is None else readings
 
 
-def _is_alpha(config: DroneConfig, state: DroneState, avoid: float | None) -> bool:
+def _avoid(state: DroneState, readings: Sequence[Reading] | None) -> Any:
+    """The avoidance heading (an angle, or a 3-vector in 3D), or None when none is detected."""
+    readings = _readings(state, readings)
+    if state.dim == 3:
+        return _avoidance3(readings, (state.u, state.v, float(state.w or 0.0)))
+    return _avoidance(readings, state.u, state.v)
+
+
+def _is_alpha(config: DroneConfig, state: DroneState, avoid: Any) -> bool:
     return state.mission.knows_path or (config.regulation and avoid is not None)
 
 
-def _offset(config: DroneConfig, state: DroneState, m: Message) -> tuple[float, float]:
-    """``x_i - x_j``: from the sender ``m`` to the drone (minimum image in the box)."""
+def _offset(config: DroneConfig, state: DroneState, m: Message) -> tuple[float, ...]:
+    """``x_i - x_j``: from the sender ``m`` to the drone (minimum image in the box).
+
+    In 3D three components (a message of the other dimension is refused).
+    """
     box = 0.0 if config.box is None else config.box
-    return _minimum_image(state.x - m.x, box), _minimum_image(state.y - m.y, box)
+    if m.z is None and state.z is None:
+        return _minimum_image(state.x - m.x, box), _minimum_image(state.y - m.y, box)
+    if m.z is None or state.z is None:
+        raise ValueError(
+            f"heard: a {m.dim}D message of drone {m.sender}, must be {state.dim}D like the drone"
+        )
+    return (_minimum_image(state.x - m.x, box), _minimum_image(state.y - m.y, box),
+            _minimum_image(state.z - m.z, box))  # fmt: skip
+
+
+def _square(d: tuple[float, ...]) -> float:
+    """``|d|^2`` of a 2D or 3D offset, as the engines add it."""
+    if len(d) == 2:
+        return d[0] * d[0] + d[1] * d[1]
+    return d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
 
 
 def _kept(config: DroneConfig, state: DroneState, heard: Sequence[Message]) -> Sequence[Message]:
@@ -501,8 +787,7 @@ def _kept(config: DroneConfig, state: DroneState, heard: Sequence[Message]) -> S
     for m in heard:
         if m.sender == state.drone:
             continue
-        dx, dy = _offset(config, state, m)
-        d2 = dx * dx + dy * dy
+        d2 = _square(_offset(config, state, m))
         if d2 > 0.0 and math.sqrt(d2) <= reach:
             near.append((d2, m.sender, m))
     near.sort(key=lambda t: (t[0], t[1]))
@@ -535,7 +820,8 @@ def link_uniform(key: int, step: int, receiver: int, sender: int, stream: int) -
 
     ``key``: the flight's (:func:`flocknav.navigation.radio_key`); ``step``:
     the step the message is received at; ``stream``: 0 the loss draw, 1 and
-    2 the position noise, 3 and 4 the heading noise. It is the engine's
+    2 the position noise, 3 and 4 the heading noise (in 3D also 5 and 6 the
+    position's z, 7 the heading tilt's direction). It is the engine's
     function (``kernels.radio.link_uniform``), bit for bit.
     """
     h = _chain(_chain(_chain(_chain(key & _MASK, step), receiver), sender), stream)
@@ -567,8 +853,13 @@ def received(
 
     The position gets ``sigma_pos`` times a standard normal pair, the heading
     is turned by ``sigma_heading`` times a standard normal angle; the same for
-    every round of the step.
+    every round of the step. In 3D (docs/realworld.md, "In 3D") the position
+    gets ``sigma_pos (z1, z2, z5)`` (z5: the first normal of streams 5 and 6)
+    and the heading is tilted by the angle ``sigma_heading z3`` towards the
+    azimuth ``2 pi u7`` of its basis plane.
     """
+    if message.z is not None:
+        return _received3(message, key, step, receiver, sigma_pos, sigma_heading)
     x, y, u, v = message.x, message.y, message.u, message.v
     if sigma_pos > 0.0:
         z1, z2 = _gaussians(key, step, receiver, message.sender, 1)
@@ -580,6 +871,24 @@ def received(
     return replace(message, x=x, y=y, u=u, v=v)
 
 
+def _received3(
+    message: Message, key: int, step: int, receiver: int, sigma_pos: float, sigma_heading: float
+) -> Message:
+    x, y, z = message.x, message.y, float(message.z or 0.0)
+    e: Vector3 = (message.u, message.v, float(message.w or 0.0))
+    if sigma_pos > 0.0:
+        z1, z2 = _gaussians(key, step, receiver, message.sender, 1)
+        z5, _ = _gaussians(key, step, receiver, message.sender, 5)
+        x = x + sigma_pos * z1
+        y = y + sigma_pos * z2
+        z = z + sigma_pos * z5
+    if sigma_heading > 0.0:
+        z3, _ = _gaussians(key, step, receiver, message.sender, 3)
+        phi = 2.0 * math.pi * link_uniform(key, step, receiver, message.sender, 7)
+        e = _tilt(e, sigma_heading * z3, phi)
+    return replace(message, x=x, y=y, z=z, u=e[0], v=e[1], w=e[2])
+
+
 def announce(
     config: DroneConfig, state: DroneState, readings: Sequence[Reading] | None = None
 ) -> Message:
@@ -589,9 +898,9 @@ def announce(
     it detects an obstacle (``readings``: its sensor's, default
     :func:`sense`).
     """
-    avoid = _avoidance(_readings(state, readings), state.u, state.v)
+    avoid = _avoid(state, readings)
     layer = 1 if _is_alpha(config, state, avoid) else config.hops + 1
-    return Message(state.drone, state.x, state.y, state.u, state.v, layer)
+    return Message(state.drone, state.x, state.y, state.u, state.v, layer, state.z, state.w)
 
 
 def relay(
@@ -615,8 +924,7 @@ def relay(
     for m in heard:
         if m.sender == state.drone:
             continue
-        dx, dy = _offset(config, state, m)
-        d2 = dx * dx + dy * dy
+        d2 = _square(_offset(config, state, m))
         if 0.0 < d2 <= r2 and m.layer < best:
             best = m.layer
     return replace(message, layer=min(far, best + 1))
@@ -627,7 +935,7 @@ def _demanded(config: DroneConfig, state: DroneState) -> tuple[float, Mission]:
     mission = state.mission
     points = mission.waypoints
     if not points:
-        return mission.heading, mission
+        return _real("mission.heading", mission.heading), mission
     box = 0.0 if config.box is None else config.box
     p = len(points)
     target, arrivals = mission.target, mission.arrivals
@@ -650,12 +958,129 @@ def _demanded(config: DroneConfig, state: DroneState) -> tuple[float, Mission]:
     return heading, mission
 
 
+def _demanded3(config: DroneConfig, state: DroneState) -> tuple[Vector3, Mission]:
+    """:func:`_demanded` in 3D: the unit heading at the waypoint (docs/3d.md, "3D flights")."""
+    mission = state.mission
+    points = mission.waypoints
+    e: Vector3 = (state.u, state.v, float(state.w or 0.0))
+    if not points:
+        h = mission.heading
+        if isinstance(h, float):  # an azimuth in the x-y plane
+            return (math.cos(h), math.sin(h), 0.0), mission
+        return h, mission
+    box = 0.0 if config.box is None else config.box
+    z = float(state.z or 0.0)
+    p = len(points)
+    target, arrivals = mission.target, mission.arrivals
+    wx, wy, wz = points[target]
+    dx = _minimum_image(wx - state.x, box)
+    dy = _minimum_image(wy - state.y, box)
+    dz = _minimum_image(wz - z, box)
+    if math.sqrt(dx * dx + dy * dy + dz * dz) <= config.speed:
+        arrivals += 1
+        if mission.closed:
+            target = (target + 1) % p
+        elif target + 1 < p:
+            target += 1
+    if not mission.closed and arrivals >= p:
+        heading = e  # the end of an open path: fly on
+    else:
+        wx, wy, wz = points[target]
+        heading = _unit3(_minimum_image(wx - state.x, box), _minimum_image(wy - state.y, box),
+                         _minimum_image(wz - z, box), e)  # fmt: skip
+    if (target, arrivals) != (mission.target, mission.arrivals):
+        mission = replace(mission, target=target, arrivals=arrivals)
+    return heading, mission
+
+
+def _noise3(turn: Any) -> tuple[float, float] | None:
+    """A 3D step's noise: None for none (0), else the cap's pair ``(c, phi)``, c in [-1, 1]."""
+    if isinstance(turn, numbers.Real) and not isinstance(turn, bool) and turn == 0.0:
+        return None
+    c, phi = _pair("turn", turn)
+    if not -1.0 <= c <= 1.0:
+        raise ValueError(f"turn: got c = {c!r}, must be the cosine of the polar angle, in [-1, 1]")
+    return c, phi
+
+
+def _step3(
+    config: DroneConfig,
+    state: DroneState,
+    message: Message,
+    heard: Sequence[Message],
+    turn: Any,
+    readings: Sequence[Reading] | None,
+) -> Command:
+    """:func:`step` in 3D (the 3D engine's eq. 16-19, ``kernels.space3d.fly3``)."""
+    noise = _noise3(turn)
+    avoid = _avoid(state, readings)
+    alpha = _is_alpha(config, state, avoid)
+    mission = state.mission
+    e: Vector3 = (state.u, state.v, float(state.w or 0.0))
+    if alpha:  # the demanded heading (avoidance outranks the path), at min(v0, v_max)
+        demanded, mission = _demanded3(config, state) if mission.knows_path else (e, mission)
+        if avoid is not None:
+            demanded = avoid
+        a = demanded
+        if noise is not None:
+            a = _cap_turn(a, *noise)
+        cap = min(config.speed, config.v_max)
+        vx, vy, vz = cap * a[0], cap * a[1], cap * a[2]
+    else:
+        far = config.hops + 1
+        ra2 = config.r_align * config.r_align
+        r_rep, r_att = config.r_rep, config.r_att
+        k_rep = config.c_rep / r_rep
+        k_att = config.c_att / (r_att - r_rep)
+        ax = ay = az = fx = fy = fz = 0.0
+        for m in _kept(config, state, heard):
+            if m.sender == state.drone:
+                continue
+            if not 1 <= m.layer <= far:
+                raise ValueError(f"heard: layer {m.layer} of drone {m.sender}, must be 1 .. {far}")
+            dx, dy, dz = _offset(config, state, m)
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 == 0.0:  # no direction: no force, not aligned with
+                continue
+            if d2 <= ra2:
+                w = config._scaled[m.layer - 1]
+                ax += w * m.u
+                ay += w * m.v
+                az += w * float(m.w or 0.0)
+            d = math.sqrt(d2)
+            if d <= r_att:  # repulsion (d <= r_rep, away) or attraction (towards)
+                f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
+                fx += f * dx
+                fy += f * dy
+                fz += f * dz
+        # Regulation off and detecting: the avoidance heading as the alignment heading.
+        a = avoid if avoid is not None else _unit3(ax, ay, az, e)
+        if noise is not None:
+            a = _cap_turn(a, *noise)
+        va = config.c_align * config.speed
+        vx, vy, vz = va * a[0] + fx, va * a[1] + fy, va * a[2] + fz
+        norm = _norm3(vx, vy, vz)
+        if norm > 0.0:  # eq. 19: the speed capped at v_max; the heading is the velocity's
+            scale = min(norm, config.v_max) / norm
+            a = (vx / norm, vy / norm, vz / norm)
+            vx *= scale
+            vy *= scale
+            vz *= scale
+        else:  # no velocity: the heading is kept
+            a = e
+    box = 0.0 if config.box is None else config.box
+    z = float(state.z or 0.0)
+    nxt = DroneState(state.drone, _wrap(state.x + vx, box), _wrap(state.y + vy, box), a[0], a[1],
+                     mission, _wrap(z + vz, box), a[2])  # fmt: skip
+    return Command(vx, vy, message.layer, alpha, avoid is not None, nxt, vz)
+
+
 def step(
     config: DroneConfig,
     state: DroneState,
     message: Message,
     heard: Sequence[Message],
-    turn: float = 0.0,
+    turn: float | tuple[float, float] = 0.0,
     readings: Sequence[Reading] | None = None,
 ) -> Command:
     """The drone's velocity command of this step (eq. 16-19) and its next state.
@@ -666,7 +1091,14 @@ def step(
     ``readings`` its obstacle readings (default :func:`sense`; the same as
     given to :func:`announce`). Each neighbour is weighted by the layer its
     message announced.
+
+    In 3D (a state with ``z``): ``turn`` is 0 (no noise) or the step's draw
+    ``(c, phi)`` of the spherical cap (:class:`DroneConfig`'s ``noise``): the
+    new heading is ``sqrt(1 - c^2) (cos(phi) t1 + sin(phi) t2) + c u`` around
+    the noise-free one u (docs/3d.md); the command has ``vz`` too.
     """
+    if state.dim == 3:
+        return _step3(config, state, message, heard, turn, readings)
     turn = _real("turn", turn)
     avoid = _avoidance(_readings(state, readings), state.u, state.v)
     alpha = _is_alpha(config, state, avoid)

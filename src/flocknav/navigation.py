@@ -60,13 +60,6 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
-# The real-world conditions (docs/realworld.md) and their values when off: 2D flights only.
-_CONDITION_OFF: dict[str, Any] = {"a_max": math.inf, "omega_max": math.pi, "hazard": 0.0,
-                                  "p_loss": 0.0, "delay": 0, "max_neighbours": None,
-                                  "sigma_pos": 0.0, "sigma_heading": 0.0}  # fmt: skip
-_CONDITIONS_2D = tuple(_CONDITION_OFF)
-
-
 @dataclass(frozen=True)
 class FlockingParams:
     """The WVEM-based flocking algorithm (eq. 16-19), with the paper's defaults.
@@ -102,12 +95,13 @@ class FlockingParams:
             messages it received (None: all).
         sigma_pos, sigma_heading: sensing noise of every received message:
             a Gaussian error of this standard deviation on each coordinate
-            of the position, and a Gaussian turn (radians) of the heading.
+            of the position, and a Gaussian turn (radians) of the heading
+            (in 3D a tilt by a Gaussian angle in a uniform direction).
         dim: 2 (the plane) or 3 (3D flights, docs/3d.md: open space or the
             periodic cube; headings are unit vectors, the noise is uniform on
             the spherical cap of angular radius eta/2). The real-world
-            conditions (a_max ... sigma_heading) are not yet available with
-            dim 3.
+            conditions (a_max ... sigma_heading) work in 3D too
+            (docs/realworld.md, "In 3D").
     """
 
     agents: int = 15
@@ -189,14 +183,6 @@ class FlockingParams:
         object.__setattr__(self, "delay", int(self.delay))
         check_real("sigma_pos", self.sigma_pos, ge=0.0)
         check_real("sigma_heading", self.sigma_heading, ge=0.0)
-        if self.dim == 3:
-            for name in _CONDITIONS_2D:
-                value = getattr(self, name)
-                if value != _CONDITION_OFF[name]:
-                    raise ValueError(
-                        f"{name}: got {value!r}, real-world conditions are not supported with "
-                        f"dim 3 yet (leave it at {_CONDITION_OFF[name]!r})"
-                    )
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type == "float" or (f.type == "float | None" and value is not None):
@@ -592,9 +578,9 @@ class FlightState:
             (N, 3), unit vectors.
         target, arrivals: int64 (N,), each informed drone's current waypoint
             and how many waypoints it has reached (zeros at the start).
-        velocities: float64 (N, 2), each drone's velocity at this step, which
-            the dynamics' bounds start from (docs/realworld.md); None:
-            min(v0, v_max) along its heading.
+        velocities: float64 (N, 2) ((N, 3) in 3D), each drone's velocity at
+            this step, which the dynamics' bounds start from
+            (docs/realworld.md); None: min(v0, v_max) along its heading.
         failed: bool (N,), the drones that have failed (None: none).
     """
 
@@ -615,7 +601,7 @@ class FlightState:
             )
         d = 3 if three else 2
         shapes = [("positions", (n, d)), ("target", (n,)), ("arrivals", (n,))]
-        shapes += [(name, want) for name, want in (("velocities", (n, 2)), ("failed", (n,)))
+        shapes += [(name, want) for name, want in (("velocities", (n, d)), ("failed", (n,)))
                    if getattr(self, name) is not None]  # fmt: skip
         for name, want in shapes:
             got = np.shape(getattr(self, name))
@@ -875,7 +861,10 @@ def run_flight(
     else:
         following = _component(final.positions, params.radius, params.box, knows, live)
     dis = tuple(float(v) for v in mean_distance[max(0, end - scenario.t_dis) : end].mean(axis=0))
-    recording = Recording.from_buffers(snaps, run.record_every, last, flags=True)
+    if params.dim == 3:
+        recording = recording3(snaps, run.record_every, last)
+    else:
+        recording = Recording.from_buffers(snaps, run.record_every, last, flags=True)
     steps = np.arange(end)
     alive = n - np.searchsorted(np.sort(fail_step[fail_step >= 0]), steps, side="right")
     swarm = extra["swarm"]
@@ -945,14 +934,10 @@ def check_flight_state(params: FlockingParams, state: FlightState) -> None:
         raise ValueError(
             f"state: got a {state.dim}D state, must be {params.dim}D like params (dim {params.dim})"
         )
-    if params.dim == 3 and (state.velocities is not None or state.failed is not None):
-        raise ValueError(
-            "state: velocities and failed drones are not supported with dim 3 yet (leave them None)"
-        )
 
 
 def check_flight_dim(params: FlockingParams, scenario: Scenario) -> None:
-    """Refuse a scenario of the other dimension than ``params``, or 3D with conditions on."""
+    """Refuse a scenario of the other dimension than ``params``."""
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: got {scenario!r}, must be a Scenario")
     if scenario.dim != params.dim:
@@ -960,15 +945,6 @@ def check_flight_dim(params: FlockingParams, scenario: Scenario) -> None:
             f"scenario: got a {scenario.dim}D scenario (informed_start {scenario.informed_start}),"
             f" must be {params.dim}D like params (dim {params.dim})"
         )
-    if params.dim == 3:
-        if scenario.failures:
-            raise ValueError(
-                f"failures: got {scenario.failures}, failures are not supported with dim 3 yet"
-            )
-        if scenario.swarm_metrics:
-            raise ValueError(
-                "swarm_metrics: got True, the swarm metrics are not supported with dim 3 yet"
-            )
 
 
 def _conditions(
@@ -999,10 +975,12 @@ def _conditions(
     from flocknav.kernels import engine
 
     n = params.agents
+    cap = min(params.speed, params.v_max)
     if state.velocities is not None:
         vel = np.array(state.velocities, dtype=float)
+    elif params.dim == 3:
+        vel = cap * np.array(state.headings, dtype=float)
     else:
-        cap = min(params.speed, params.v_max)
         vel = cap * np.column_stack([np.cos(state.headings), np.sin(state.headings)])
     faults = force or params.hazard > 0.0 or bool(scenario.failures) or state.failed is not None
     fail_at = np.full(n if faults else 0, engine.NEVER, np.int64)
@@ -1025,9 +1003,14 @@ def _conditions(
     if params.radio and rng is None:
         raise ValueError("rng: got None, radio conditions need the flight's rng for their key")
     key = np.array([radio_key(rng) if params.radio and rng is not None else 0], np.uint64)
+    dynamics: tuple[Any, ...] = (
+        (params.a_max * params.dt, params.omega_max, np.ascontiguousarray(vel))  # (3D: (N, 3))
+        if params.dim == 3
+        else (params.a_max * params.dt, params.omega_max, np.ascontiguousarray(vel[:, 0]),
+              np.ascontiguousarray(vel[:, 1]))
+    )  # fmt: skip
     return (
-        (params.a_max * params.dt, params.omega_max, np.ascontiguousarray(vel[:, 0]),
-         np.ascontiguousarray(vel[:, 1])),
+        dynamics,
         (fail_at, params.hazard, np.zeros(1)),
         (np.full(series, math.nan), np.full(series, math.nan), np.full(series, math.inf)),
         (settings, key, np.zeros(radio, np.int64), np.zeros(radio, np.int64)),
@@ -1128,24 +1111,38 @@ def fly(
     )  # fmt: skip
     extra: dict[str, Any] = {"fail_step": np.full(n, -1, np.int64), "wrecks": 0.0,
                              "swarm": (None, None, None), "radio": (None, None)}  # fmt: skip
-    velocities = failed = None
-    if real is not None:
-        (_, _, vel_x, vel_y), (fail_at, _, wrecks), swarm, (_, _, sent, lost) = real
-        if params.radio:
-            extra["radio"] = (sent, lost)
-        if fail_at.shape[0]:
-            failed = fail_at <= last
-            extra["fail_step"] = np.where(failed, fail_at, -1)
-        if params.limited:
-            velocities = np.column_stack([vel_x, vel_y])
-            if failed is not None:
-                velocities[failed] = 0.0
-        extra["wrecks"] = float(wrecks[0])
-        if scenario.swarm_metrics:
-            extra["swarm"] = swarm
+    velocities, failed = _condition_results(params, scenario, real, int(last), extra)
     final = FlightState(np.column_stack([x, y]), theta, target, arrivals, velocities, failed)
     return (final, int(last), deg, phi, counts, waypoint, track, mean_distance, closest, totals,
             snaps, extra)  # fmt: skip
+
+
+def _condition_results(
+    params: FlockingParams,
+    scenario: Scenario,
+    real: tuple[Any, ...] | None,
+    last: int,
+    extra: dict[str, Any],
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The conditions' results of a flight (2D or 3D) into ``extra``; returns the final
+    state's ``(velocities, failed)`` (None where the flight has none)."""
+    if real is None:
+        return None, None
+    dynamics, (fail_at, _, wrecks), swarm, (_, _, sent, lost) = real
+    velocities = failed = None
+    if params.radio:
+        extra["radio"] = (sent, lost)
+    if fail_at.shape[0]:
+        failed = fail_at <= last
+        extra["fail_step"] = np.where(failed, fail_at, -1)
+    if params.limited:
+        velocities = np.array(dynamics[2]) if params.dim == 3 else np.column_stack(dynamics[2:])
+        if failed is not None:
+            velocities[failed] = 0.0
+    extra["wrecks"] = float(wrecks[0])
+    if scenario.swarm_metrics:
+        extra["swarm"] = swarm
+    return velocities, failed
 
 
 def fly3(
@@ -1157,11 +1154,14 @@ def fly3(
 ) -> tuple[Any, ...]:
     """:func:`fly` in 3D (``kernels.space3d.fly3``; docs/3d.md, "3D flights").
 
-    The same tuple as :func:`fly`'s; ``extra`` holds ``following`` (bool
-    (N,), the informed drones' connected component at the end) too.
+    The same tuple as :func:`fly`'s, the real-world conditions' results
+    included (docs/realworld.md, "In 3D"); ``extra`` holds ``following`` (bool
+    (N,), the informed drones' connected component at the end, failed drones
+    left out) too.
     """
     from flocknav.kernels import space3d
 
+    check_faults(params, scenario)
     n = params.agents
     pos = np.array(state.positions, dtype=float)
     e = np.array(state.headings, dtype=float)
@@ -1196,6 +1196,9 @@ def fly3(
     weights = np.array(layer_weights(*params.weights))
     threshold = math.nan if run.threshold is None else run.threshold
     obstacles = tuple(o for o in scenario.obstacles if isinstance(o, HalfSpace | Sphere | Cylinder))
+    snaps = snapshot_buffers3(run.max_steps, run.record_every, n)
+    check_radio(params, run.max_steps)
+    real = _conditions(params, scenario, state, run.max_steps + 1, rng=rng)
     last, _ = space3d.fly3(
         (pos, e, knows, demanded, target, arrivals),
         (box, params.radius, params.speed, params.noise, weights, coefficients,
@@ -1205,14 +1208,36 @@ def fly3(
         (run.max_steps, threshold, run.patience, reference, scenario.safety),
         rng,
         (deg, phi, counts, waypoint, track, mean_distance, closest, totals, following),
+        (run.record_every, *snaps),
+        real,
     )  # fmt: skip
     extra: dict[str, Any] = {"fail_step": np.full(n, -1, np.int64), "wrecks": 0.0,
                              "swarm": (None, None, None), "radio": (None, None),
                              "following": following}  # fmt: skip
-    final = FlightState(pos, e, target, arrivals)
-    snaps = Recording.buffers(run.max_steps, 0, n)
+    velocities, failed = _condition_results(params, scenario, real, int(last), extra)
+    final = FlightState(pos, e, target, arrivals, velocities, failed)
     return (final, int(last), deg, phi, counts, waypoint, track, mean_distance, closest, totals,
             snaps, extra)  # fmt: skip
+
+
+def snapshot_buffers3(max_steps: int, every: int, n: int) -> tuple[np.ndarray, ...]:
+    """Zeroed snapshot buffers of a 3D flight (``kernels.space3d.fly3``), none when 0.
+
+    ``(pos, e, layer, flag)``: float64 (S, N, 3) twice, int8 (S, N) twice, with
+    S = max_steps // every + 1.
+    """
+    s = max_steps // every + 1 if every else 0
+    return (np.zeros((s, n, 3)), np.zeros((s, n, 3)), np.zeros((s, n), np.int8),
+            np.zeros((s, n), np.int8))  # fmt: skip
+
+
+def recording3(snaps: tuple[np.ndarray, ...], every: int, last: int) -> Recording | None:
+    """The snapshots ``fly3`` wrote into :func:`snapshot_buffers3` up to step ``last``."""
+    if not every:
+        return None
+    taken = last // every + 1
+    pos, e, layer, flag = (b[:taken].copy() for b in snaps)
+    return Recording(np.arange(taken) * every, pos, e, layer, flag)
 
 
 @dataclass(frozen=True, eq=False)
@@ -1282,11 +1307,6 @@ def check_flights_memory(
     n = params.agents
     steps = run.max_steps
     record_every = run.record_every
-    if params.dim == 3 and record_every:
-        raise ValueError(
-            f"record_every: got {record_every}, 3D flights cannot be recorded yet (--record, "
-            "--plot and --view are not supported with --dim 3 flights)"
-        )
     frames = steps // record_every + 1 if record_every else 0
     per_step = 40.0 + 8.0 * len(scenario.obstacles) + (16.0 if run.record_series else 0.0)
     series = (steps + 1) * per_step
@@ -1294,7 +1314,7 @@ def check_flights_memory(
     needed = run_bytes(
         n, trials, (os.cpu_count() or 1) if workers is None else workers,
         kept_per_trial=40.0 * n + series, working_per_drone=FLIGHT_BYTES_PER_DRONE,
-        cells=grid_cells(n, params.space.kernel, reach), frames=frames,
+        cells=grid_cells(n, params.space.kernel, reach), frames=frames, dim=params.dim,
     )  # fmt: skip
     what = f"{trials} flight{'s' if trials > 1 else ''} of {n} drones over {steps} steps"
     if frames:

@@ -4,7 +4,8 @@ Layer colours follow the paper: alpha red, beta blue, gamma purple. In
 trajectory plots the informed drone is red, its followers blue and drones
 that left the flock black. 3D recordings: :func:`snapshot3d` (a 3D view with
 top and side views, returns the Figure), :func:`deviation3d` and
-:func:`trajectories3d`.
+:func:`trajectories3d`; 3D flights: the same views with their obstacles and
+path drawn, and :func:`flight_trajectories3d`.
 """
 
 from __future__ import annotations
@@ -286,6 +287,7 @@ def quiver3d(
     limits: tuple[np.ndarray, np.ndarray] | None = None,
     legend: bool = True,
     obstacles: Sequence[Any] = (),
+    path: Path | None = None,
     ax: Axes3D | None = None,
 ) -> Axes3D:
     """Drones as 3D arrows coloured by layer (or by hop), the cube ``[0, L]^3`` drawn.
@@ -294,7 +296,10 @@ def quiver3d(
     the arrow length (default a twentieth of the view); ``limits`` the
     (lo, hi) per axis (default the cube, or the drones' bounds in open space);
     ``obstacles``: 3D obstacles (spheres, vertical cylinders, half-spaces of
-    ``flocknav.scenarios.obstacles``), drawn in grey.
+    ``flocknav.scenarios.obstacles``), drawn in grey: a sphere as a surface
+    with its wireframe, a cylinder as its surface over the view's height, a
+    half-space as the polygon where its plane meets the view's box
+    (:func:`plane_polygon`); ``path``: 3D waypoints, drawn dashed.
     """
     if ax is None:
         import matplotlib.pyplot as plt
@@ -318,6 +323,7 @@ def quiver3d(
         _cube(ax, float(box))
     for o in obstacles:
         _obstacle3d(ax, o, lo, hi)
+    _path3d(ax, path)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
@@ -332,28 +338,114 @@ def quiver3d(
 
 
 def _obstacle3d(ax: Axes3D, o: Any, lo: np.ndarray, hi: np.ndarray) -> None:
-    """A 3D obstacle as a grey surface: sphere, vertical cylinder (over the view's height)
-    or half-space (its plane, clipped to the view)."""
+    """A 3D obstacle in grey, one collection each: a sphere (surface and wireframe), a
+    vertical cylinder (over the view's height) or a half-space (its plane clipped to the
+    view's box)."""
     style = {"color": "grey", "alpha": 0.3, "linewidth": 0.0, "shade": True}
     u, v = np.meshgrid(np.linspace(0.0, 2 * math.pi, 25), np.linspace(0.0, math.pi, 13))
     if hasattr(o, "center") and len(o.center) == 3:  # Sphere
         o3, r = np.asarray(o.center, dtype=float), float(o.radius)
         ax.plot_surface(o3[0] + r * np.cos(u) * np.sin(v), o3[1] + r * np.sin(u) * np.sin(v),
-                        o3[2] + r * np.cos(v), **style)  # fmt: skip
+                        o3[2] + r * np.cos(v), **{**style, "linewidth": 0.3,
+                                                  "edgecolor": "dimgrey"})  # fmt: skip
     elif hasattr(o, "center_xy"):  # Cylinder
         (cx, cy), r = o.center_xy, float(o.radius)
         u, z = np.meshgrid(np.linspace(0.0, 2 * math.pi, 25), np.linspace(lo[2], hi[2], 2))
         ax.plot_surface(cx + r * np.cos(u), cy + r * np.sin(u), z, **style)
     elif hasattr(o, "normal") and len(o.normal) == 3:  # HalfSpace
-        n, p = np.asarray(o.normal, dtype=float), np.asarray(o.point, dtype=float)
-        c = int(np.argmax(np.abs(n)))  # solve the plane for its steepest axis
-        a, b = (k for k in range(3) if k != c)
-        ga, gb = np.meshgrid(np.linspace(lo[a], hi[a], 21), np.linspace(lo[b], hi[b], 21))
-        gc = p[c] - (n[a] * (ga - p[a]) + n[b] * (gb - p[b])) / n[c]
-        gc[(gc < lo[c]) | (gc > hi[c])] = np.nan  # clipped to the view
-        grid = [np.empty_like(ga) for _ in range(3)]
-        grid[a], grid[b], grid[c] = ga, gb, gc
-        ax.plot_surface(*grid, **style)
+        from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+        poly = plane_polygon(o.point, o.normal, lo, hi)
+        if len(poly):
+            ax.add_collection3d(Poly3DCollection([poly], facecolor="grey", alpha=0.3,
+                                                 edgecolor="dimgrey", linewidth=0.8))  # fmt: skip
+
+
+def plane_polygon(
+    point: Sequence[float], normal: Sequence[float], lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """Where the plane through ``point`` square to ``normal`` meets the box ``[lo, hi]``.
+
+    Returns the polygon's vertices (K, 3), K = 3 to 6, in order around it
+    (a plane through an edge or a corner only, or missing the box, gives
+    K = 0: nothing to draw). The vertices are the plane's crossings of the
+    box's twelve edges.
+
+    >>> plane_polygon((0.5, 0.0, 0.0), (1.0, 0.0, 0.0), np.zeros(3), np.ones(3)).shape
+    (4, 3)
+    """
+    p = np.asarray(point, dtype=float)
+    n = np.asarray(normal, dtype=float)
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    corners = np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)] for k in range(8)])
+    d = (corners - p) @ n
+    points = [corners[k] for k in range(8) if d[k] == 0.0]
+    for a in range(8):
+        for b in range(a + 1, 8):
+            if bin(a ^ b).count("1") == 1 and d[a] * d[b] < 0.0:  # an edge the plane crosses
+                t = d[a] / (d[a] - d[b])
+                points.append(corners[a] + t * (corners[b] - corners[a]))
+    if len(points) < 3:
+        return np.zeros((0, 3))
+    q = np.unique(np.round(np.array(points), 12), axis=0)
+    if len(q) < 3:
+        return np.zeros((0, 3))
+    c = q.mean(axis=0)
+    u = q[np.argmax(np.linalg.norm(q - c, axis=1))] - c
+    w = np.cross(n, u)
+    order = np.argsort(np.arctan2((q - c) @ w, (q - c) @ u))
+    return np.asarray(q[order])
+
+
+def scene_limits3(
+    positions: np.ndarray,
+    box: float | None,
+    path: Path | None = None,
+    obstacles: Sequence[Any] = (),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis, the range a picture of a 3D flight shows: the cube [0, L] in a periodic
+    box; in open space every position of ``positions`` (any shape (..., 3)), the
+    waypoints of ``path``, the spheres, the cylinders' discs and the plane of a
+    half-space square to an axis when it lies within one span of the rest (as the
+    browser page does), with a margin."""
+    if box:
+        return _span3(positions, box)
+    from flocknav.scenarios.paths import Waypoints
+
+    pts = [np.asarray(positions, dtype=float).reshape(-1, 3)]
+    if isinstance(path, Waypoints) and path.dim == 3:
+        pts.append(path.array)
+    lo = np.nanmin(np.vstack(pts), axis=0)
+    hi = np.nanmax(np.vstack(pts), axis=0)
+    span = float(max(hi - lo))
+    for o in obstacles:
+        if hasattr(o, "normal") and len(o.normal) == 3:
+            n, q = np.asarray(o.normal, dtype=float), np.asarray(o.point, dtype=float)
+            a = int(np.argmax(np.abs(n)))
+            if abs(n[a]) > 1.0 - 1e-9 and lo[a] - span <= q[a] <= hi[a] + span:
+                pts.append(np.where(np.arange(3) == a, q[a], np.nan)[None])
+    for o in obstacles:
+        if hasattr(o, "center") and len(o.center) == 3:
+            pts.append(np.array(o.center) + float(o.radius) * np.vstack([-np.ones(3), np.ones(3)]))
+        elif hasattr(o, "center_xy"):
+            r = float(o.radius)
+            z = float(np.nanmean(pts[0][:, 2]))
+            pts.append(np.array([[o.center_xy[0] - r, o.center_xy[1] - r, z],
+                                 [o.center_xy[0] + r, o.center_xy[1] + r, z]]))  # fmt: skip
+    return _span3(np.vstack(pts), None)
+
+
+def _path3d(ax: Any, path: Path | None, axes: tuple[int, ...] = (0, 1, 2)) -> None:
+    """3D waypoints, dashed, their points marked (closed: back to the first); projected on
+    ``axes`` (two of them) in a top or side view. Nothing for a constant heading."""
+    from flocknav.scenarios.paths import Waypoints
+
+    if not isinstance(path, Waypoints) or path.dim != 3:
+        return
+    pts = path.array
+    if path.closed:
+        pts = np.vstack([pts, pts[:1]])
+    ax.plot(*(pts[:, a] for a in axes), "k--", lw=0.9, marker="o", ms=2.5, label="path")
 
 
 def _obstacle2d(ax: Axes, o: Any, axes: tuple[int, int], lo: np.ndarray, hi: np.ndarray) -> None:
@@ -400,12 +492,14 @@ def projection(
     hops: int = 2,
     limits: tuple[np.ndarray, np.ndarray] | None = None,
     obstacles: Sequence[Any] = (),
+    path: Path | None = None,
     ax: Axes | None = None,
 ) -> Axes:
     """A 3D snapshot seen from above (``plane="top"``: x-y) or from the side (``"side"``: x-z).
 
     Arrows are the headings projected on the plane (short ones point out of it);
-    ``obstacles`` as in :func:`quiver3d`.
+    ``obstacles`` and ``path`` as in :func:`quiver3d`, projected (a half-space
+    as the line where its plane cuts the view's middle).
     """
     if plane not in _PLANES:
         raise ValueError(f"plane: got {plane!r}, must be one of {', '.join(_PLANES)}")
@@ -429,6 +523,7 @@ def projection(
         ax.add_patch(Rectangle((0, 0), box, box, fill=False, color="black", lw=0.8))
     for o in obstacles:
         _obstacle2d(ax, o, (a, b), lo, hi)
+    _path3d(ax, path, (a, b))
     ax.set_xlim(lo[a], hi[a])
     ax.set_ylim(lo[b], hi[b])
     ax.set_aspect("equal")
@@ -449,6 +544,8 @@ def snapshot3d(
     hops: int = 2,
     view: tuple[float, float] = VIEW_3D,
     obstacles: Sequence[Any] = (),
+    path: Path | None = None,
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
     fig: Figure | None = None,
 ) -> Figure:
     """A 3D snapshot: arrows coloured by layer in a 3D view, with top (x-y) and side (x-z)
@@ -458,14 +555,17 @@ def snapshot3d(
     periodic cube's side (None: open space, the view fits the drones);
     ``view`` the 3D camera's (elevation, azimuth) in degrees; ``obstacles``
     3D obstacles (spheres, vertical cylinders, half-spaces), drawn in grey in
-    every view. ``fig``: draw into this (empty) figure.
+    every view, and ``path`` 3D waypoints, dashed (see :func:`quiver3d`);
+    ``limits`` the (lo, hi) per axis of every view (default: the cube, or the
+    drones' bounds). ``fig``: draw into this (empty) figure.
     """
     import matplotlib.pyplot as plt
 
     fig = fig if fig is not None else plt.figure(figsize=(13, 7.5))
     grid = fig.add_gridspec(2, 2, width_ratios=(1.75, 1.0), hspace=0.3)
     _snapshot3d_panels(fig, grid[:, 0], (grid[0, 1], grid[1, 1]), positions, headings, layers,
-                       box=box, arrow=arrow, hops=hops, view=view, obstacles=obstacles)  # fmt: skip
+                       box=box, arrow=arrow, hops=hops, view=view, obstacles=obstacles,
+                       path=path, limits=limits)  # fmt: skip
     if title:
         fig.suptitle(title)
     return fig
@@ -484,16 +584,18 @@ def _snapshot3d_panels(
     hops: int,
     view: tuple[float, float],
     obstacles: Sequence[Any] = (),
+    path: Path | None = None,
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     pos = np.asarray(positions, dtype=float)
-    limits = _span3(pos, box)
+    limits = _span3(pos, box) if limits is None else limits
     ax3 = fig.add_subplot(main, projection="3d")
     quiver3d(pos, headings, layers, box=box, arrow=arrow, hops=hops, limits=limits,
-             obstacles=obstacles, ax=ax3)  # fmt: skip
+             obstacles=obstacles, path=path, ax=ax3)  # fmt: skip
     ax3.view_init(elev=view[0], azim=view[1])
     for spec, plane in zip(sides, ("top", "side"), strict=True):
         projection(pos, headings, layers, plane, box=box, arrow=arrow, hops=hops, limits=limits,
-                   obstacles=obstacles, ax=fig.add_subplot(spec))  # fmt: skip
+                   obstacles=obstacles, path=path, ax=fig.add_subplot(spec))  # fmt: skip
 
 
 def deviation3d(
@@ -560,13 +662,27 @@ def trajectories3d(
     for code in sorted(styles, reverse=True):
         name, colour = styles[code]
         for n, i in enumerate(np.flatnonzero(lay == code)):
-            path = pos[:, i]
-            if box:  # a jump of over half the box is a wrap: break the line there
-                jump = np.abs(np.diff(path, axis=0)).max(axis=1) > box / 2
-                path = np.insert(path, np.flatnonzero(jump) + 1, np.nan, axis=0)
-            ax.plot(path[:, 0], path[:, 1], path[:, 2], color=colour, lw=0.7,
+            line = _unwrapped(pos[:, i], box)
+            ax.plot(line[:, 0], line[:, 1], line[:, 2], color=colour, lw=0.7,
                     label=f"{name} ({int((lay == code).sum())})" if n == 0 else None)  # fmt: skip
-    lo, hi = _span3(pos, box)
+    _frame3d(ax, _span3(pos, box), box, view)
+    return ax
+
+
+def _unwrapped(line: np.ndarray, box: float | None) -> np.ndarray:
+    """A drone's path (S, 3), broken (a NaN row) where it wraps around the periodic cube."""
+    if not box:
+        return line
+    jump = np.abs(np.diff(line, axis=0)).max(axis=1) > box / 2
+    return np.insert(line, np.flatnonzero(jump) + 1, np.nan, axis=0)
+
+
+def _frame3d(
+    ax: Axes3D, limits: tuple[np.ndarray, np.ndarray], box: float | None,
+    view: tuple[float, float],
+) -> None:  # fmt: skip
+    """The cube (periodic), the limits, equal scales, the camera, the labels and legend."""
+    lo, hi = limits
     if box:
         _cube(ax, float(box))
     ax.set_xlim(lo[0], hi[0])
@@ -579,15 +695,62 @@ def trajectories3d(
     ax.set_zlabel("z")
     if ax.get_legend_handles_labels()[1]:
         ax.legend(loc="upper left", fontsize="small")
+
+
+def flight_trajectories3d(
+    positions: np.ndarray,
+    *,
+    informed: np.ndarray,
+    following: np.ndarray,
+    path: Path | None = None,
+    obstacles: Sequence[Any] = (),
+    box: float | None = None,
+    view: tuple[float, float] = VIEW_3D,
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
+    ax: Axes3D | None = None,
+) -> Axes3D:
+    """A 3D flight's paths (Figures 9-10 in 3D): informed red, followers blue, detached black.
+
+    ``positions`` is (S, N, 3); ``informed`` and ``following`` bool (N,)
+    (the informed drones' group at the end); the path (dashed) and the
+    obstacles (grey, as in :func:`quiver3d`) drawn when given; ``limits``
+    default to :func:`scene_limits3`. In the periodic cube a path is broken
+    where it wraps around.
+    """
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        ax = plt.figure(figsize=(7, 7)).add_subplot(projection="3d")
+    pos = np.asarray(positions, dtype=float)
+    informed = np.asarray(informed, dtype=bool)
+    following = np.asarray(following, dtype=bool)
+    groups = (
+        (~informed & ~following, "black", "left the flock"),
+        (~informed & following, "blue", "followers"),
+        (informed, "red", "informed drone"),
+    )
+    for sel, colour, label in groups:
+        for n, i in enumerate(np.flatnonzero(sel)):
+            line = _unwrapped(pos[:, i], box)
+            ax.plot(line[:, 0], line[:, 1], line[:, 2], color=colour,
+                    lw=1.2 if colour == "red" else 0.7,
+                    label=f"{label} ({int(sel.sum())})" if n == 0 else None)  # fmt: skip
+    limits = scene_limits3(pos, box, path, obstacles) if limits is None else limits
+    for o in obstacles:
+        _obstacle3d(ax, o, *limits)
+    _path3d(ax, path)
+    _frame3d(ax, limits, box, view)
     return ax
 
 
 def _figure3d(traj: Trajectory, trial: int, i: int, k: int) -> Figure:
-    """:func:`figure` of a 3D alignment recording."""
+    """:func:`figure` of a 3D alignment recording (or of a flight: :func:`_flight_figure3d`)."""
     import matplotlib.pyplot as plt
 
     from flocknav.trajectory import consistency_series
 
+    if traj.kind != "align":
+        return _flight_figure3d(traj, trial, i, k)
     pos, e = traj.positions(trial), traj.directions(trial)
     fig = plt.figure(figsize=(19, 7.5))
     grid = fig.add_gridspec(2, 3, width_ratios=(1.75, 1.0, 1.6), hspace=0.3)
@@ -598,6 +761,38 @@ def _figure3d(traj: Trajectory, trial: int, i: int, k: int) -> Figure:
     deviation3d(traj.steps[:k], e, traj.reference_vector(), alpha=traj.layer[i, 0] == 1,
                 consistency=consistency_series(traj, trial), ax=right)  # fmt: skip
     fig.suptitle(f"step {int(traj.steps[k - 1])}")
+    return fig
+
+
+def _flight_figure3d(traj: Trajectory, trial: int, i: int, k: int) -> Figure:
+    """:func:`figure` of a 3D flight: the last snapshot in 3D with its top and side views,
+    and the flight's 3D trajectories, the obstacles and the path drawn in every view, all
+    over the whole flight's extent."""
+    import matplotlib.pyplot as plt
+
+    from flocknav.scenarios.serialise import scenario_from_dict
+
+    scenario = scenario_from_dict(traj.config["scenario"])
+    params = traj.params
+    pos, e = traj.positions(trial), traj.directions(trial)
+    limits = scene_limits3(pos, traj.box, scenario.path, scenario.obstacles)
+    fig = plt.figure(figsize=(19, 7.5))
+    grid = fig.add_gridspec(2, 3, width_ratios=(1.75, 1.0, 1.75), hspace=0.3)
+    _snapshot3d_panels(fig, grid[:, 0], (grid[0, 1], grid[1, 1]), pos[-1], e[-1],
+                       traj.layer[i, k - 1], box=traj.box, arrow=None, hops=traj.hops,
+                       view=VIEW_3D, obstacles=scenario.obstacles, path=scenario.path,
+                       limits=limits)  # fmt: skip
+    informed = np.arange(pos.shape[1]) < params["informed"]
+    following = traj.following[i] if traj.following is not None else informed
+    right = fig.add_subplot(grid[:, 2], projection="3d")
+    flight_trajectories3d(pos, informed=informed, following=following, path=scenario.path,
+                          obstacles=scenario.obstacles, box=traj.box, limits=limits,
+                          ax=right)  # fmt: skip
+    right.set_title("trajectories", fontsize="medium")
+    fig.suptitle(
+        f"{traj.kind} 3D: step {int(traj.steps[k - 1])}, k_beta = "
+        f"{params['k_beta']:g}, regulation {'on' if params['regulation'] else 'off'}"
+    )
     return fig
 
 

@@ -18,13 +18,16 @@ from flocknav.params import check_length
 
 
 def interaction_graph(positions: np.ndarray, radius: float, box: float | None = None) -> np.ndarray:
-    """The adjacency matrix (bool (N, N)) of links ``0 < d <= radius`` (minimum images in a box)."""
+    """The adjacency matrix (bool (N, N)) of links ``0 < d <= radius`` (minimum images in a box).
+
+    ``positions``: (N, 2), or (N, 3) for a 3D flight (the periodic cube of side ``box``).
+    """
     check_length("radius", radius)
     if box is not None:
         check_length("box", box)
     p = np.asarray(positions, dtype=float)
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise ValueError(f"positions: got shape {p.shape}, must be (N, 2)")
+    if p.ndim != 2 or p.shape[1] not in (2, 3):
+        raise ValueError(f"positions: got shape {p.shape}, must be (N, 2) or (N, 3)")
     d = p[None, :, :] - p[:, None, :]
     if box is not None:
         d -= box * np.round(d / box)
@@ -39,9 +42,10 @@ def algebraic_connectivity(
     """lambda_2 of the Laplacian L = D - A of the interaction graph (links 0 < d <= radius).
 
     ``positions``: (N, 2), or (T, N, 2) snapshots (then one value a
-    snapshot, float64 (T,)). Zero exactly when the graph is disconnected (in
-    exact arithmetic; here up to rounding, ~1e-15 N), and 0.0 for fewer than
-    two drones. ``box``: the side of the periodic box (None: the open plane).
+    snapshot, float64 (T,)); in 3D (N, 3) or (T, N, 3). Zero exactly when
+    the graph is disconnected (in exact arithmetic; here up to rounding,
+    ~1e-15 N), and 0.0 for fewer than two drones. ``box``: the side of the
+    periodic box (None: the open plane).
     """
     p = np.asarray(positions, dtype=float)
     if p.ndim == 3:

@@ -7,7 +7,10 @@ stopped early are padded with NaN positions and headings and layer 0.
 
 A 3D alignment run (``AlignmentParams.dim == 3``) has the same variables and
 dimensions plus ``z``, ``elevation`` (with ``heading`` the azimuth) and the
-unit heading's components ``ex, ey, ez`` (docs/3d.md, "Outputs").
+unit heading's components ``ex, ey, ez`` (docs/3d.md, "Outputs"); so has a
+3D flight's (``FlockingParams.dim == 3``), with the flags and ``following``
+of a 2D flight and its 3D scenario (path and obstacles) in ``config``
+(docs/3d.md, "3D flight outputs").
 
 >>> import flocknav as fn
 >>> trials = fn.run_trials(fn.AlignmentParams(agents=20, box=2.2),
@@ -245,7 +248,8 @@ class Trajectory:
         increasing). A 3D recording (config params ``dim`` 3) must also have
         ``z``, ``elevation``, ``ex``, ``ey``, ``ez``, finite exactly where its
         snapshots are, unit vectors matching the azimuth ``heading`` and the
-        ``elevation`` (to :data:`UNIT_TOLERANCE`). Any problem, in a damaged
+        ``elevation`` (to :data:`UNIT_TOLERANCE`); a flight's scenario must be
+        of the dimension of its params. Any problem, in a damaged
         file or a foreign one, is one ``ValueError`` line naming the file and
         what is wrong with it.
         """
@@ -281,11 +285,21 @@ class Trajectory:
         return float(p["reference"])
 
     def reference_vector(self) -> np.ndarray | None:
-        """The demanded unit heading ``e_d`` of a 3D alignment run (None for VEM and in 2D)."""
-        az = self.reference()
-        if az is None or self.dim == 2:
+        """The unit ``e_d`` that Deg measures against in 3D, as the run's loop does: a 3D
+        alignment run's demanded heading, a 3D flight's constant heading (None for VEM,
+        a flight along waypoints, and in 2D)."""
+        if self.dim == 2:
             return None
-        el = float(self.params.get("elevation", 0.0))
+        if self.kind != "align":
+            path = self.config["scenario"]["path"]
+            if path.get("type") != "constant":
+                return None
+            az, el = float(path["heading"]), float(path.get("elevation", 0.0))
+        else:
+            demanded = self.reference()
+            if demanded is None:
+                return None
+            az, el = demanded, float(self.params.get("elevation", 0.0))
         return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
 
 
@@ -488,9 +502,14 @@ def _parse(ds: xr.Dataset, name: str) -> dict[str, Any]:
         scenario = config["scenario"]
         _check_keys(scenario, tuple(f.name for f in fields(Scenario)), "config scenario", damaged)
         try:
-            scenario_from_dict(scenario)
+            built = scenario_from_dict(scenario)
         except Exception as exc:  # anything the scenario's classes refuse
             raise damaged(f"config scenario: {_one_line(exc)}") from None
+        if built.dim != params.dim:
+            raise damaged(
+                f"config scenario is {built.dim}D (informed_start {_show(built.informed_start)})"
+                f", but config params dim is {params.dim}; they must match"
+            )
     if params.agents != sizes["drone"]:
         raise damaged(
             f"config params agents: got {params.agents}, but the variables hold "

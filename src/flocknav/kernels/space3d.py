@@ -50,6 +50,7 @@ from flocknav.kernels.grid import (
     wrap_cell,
     wrap_coordinate,
 )
+from flocknav.kernels.radio import _chain, _gaussians, _range_limit, _uniform
 
 ANGULAR = 0
 VECTORIAL = 1
@@ -984,8 +985,535 @@ def _norm3(a, b, c):
     return m * math.sqrt(a * a + b * b + c * c)
 
 
+# --- Real-world conditions of 3D flights (docs/realworld.md, "In 3D") ------------------
+#
+# As the 2D engine's (kernels/engine.py, kernels/radio.py), with 3-vectors. The radio's
+# random numbers are the 2D radio's counter-based hash (kernels/radio.py), streams: 0 the
+# loss; 1, 2 the received position's Box-Muller pair (x, y) and 5, 6 a third pair whose
+# first normal is z; 3, 4 the heading's (its first normal: the tilt angle) and 7 the
+# tilt's direction.
+
+# |(z1, z2)| and |z5| are each at most 8.5717 (Box-Muller from 53-bit uniforms): a
+# received position is never farther than sqrt(2) 8.5717 = 12.13 sigma_pos from the sent
+# one.
+NOISE_BOUND3 = 12.2
+
+
 @njit(cache=True, nogil=True)
-def fly3(drones, model, path, obstacles, control, rng, measures):
+def turn_towards(rx, ry, rz, vx, vy, vz, cr, cos_om, sin_om):
+    """``v`` turned, at its speed, to the angle ``omega`` (cos, sin given) from the unit ``r``.
+
+    In the plane of ``r`` and ``v`` (``cr = |r x v|``; towards ``v``'s side: the
+    direction ``(r x v) x r``); where ``v`` is exactly opposite ``r`` (``cr = 0``), towards
+    ``z x r`` (counter-clockwise about +z, as in 2D) or, for ``r`` along z, the first
+    vector of :func:`basis`.
+    """
+    sp = _norm3(vx, vy, vz)
+    if cr > 0.0:
+        cx = ry * vz - rz * vy
+        cy = rz * vx - rx * vz
+        cz = rx * vy - ry * vx
+        qx, qy, qz = _unit(cy * rz - cz * ry, cz * rx - cx * rz, cx * ry - cy * rx, 0.0, 0.0,
+                           0.0)  # fmt: skip
+    else:
+        qx, qy, qz = _unit(-ry, rx, 0.0, 0.0, 0.0, 0.0)
+    if qx == 0.0 and qy == 0.0 and qz == 0.0:
+        t1, _ = basis(rx, ry, rz)
+        qx, qy, qz = t1[0], t1[1], t1[2]
+    return (sp * (rx * cos_om + qx * sin_om), sp * (ry * cos_om + qy * sin_om),
+            sp * (rz * cos_om + qz * sin_om))  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def bounded_velocity3(v, o, h, dv_max, turning, omega_max, cos_om, sin_om):
+    """The desired velocity ``v`` within the dynamics' bounds; ``(vx, vy, vz, changed)``.
+
+    ``v``, ``o`` (the previous velocity) and ``h`` (the unit heading, which the turn is
+    measured from where ``o`` is 0) as 3-tuples. As the 2D engine's ``bounded_velocity``:
+    first ``|v - o| <= dv_max`` along the straight line from ``o``; then a turn of more
+    than ``omega_max`` from ``o``'s direction (the angle ``atan2(|r x v|, r . v)``) is cut
+    to ``omega_max`` at the same speed (:func:`turn_towards`).
+    """
+    vx, vy, vz = v
+    ox, oy, oz = o
+    changed = False
+    ex = vx - ox
+    ey = vy - oy
+    ez = vz - oz
+    e = _norm3(ex, ey, ez)
+    if e > dv_max:
+        f = dv_max / e
+        vx = ox + ex * f
+        vy = oy + ey * f
+        vz = oz + ez * f
+        changed = True
+    if turning:
+        s = _norm3(ox, oy, oz)
+        if s > 0.0:
+            rx, ry, rz = ox / s, oy / s, oz / s
+        else:
+            rx, ry, rz = h
+        cr = _norm3(ry * vz - rz * vy, rz * vx - rx * vz, rx * vy - ry * vx)
+        dp = rx * vx + ry * vy + rz * vz
+        if (cr != 0.0 or dp != 0.0) and math.atan2(cr, dp) > omega_max:
+            vx, vy, vz = turn_towards(rx, ry, rz, vx, vy, vz, cr, cos_om, sin_om)
+            changed = True
+    return vx, vy, vz, changed
+
+
+@njit(cache=True, nogil=True)
+def tilt(ex, ey, ez, t, phi):
+    """The unit vector at the angle ``t`` from the unit ``e``, towards the azimuth ``phi``
+    of :func:`basis`'s plane: ``cos(t) e + sin(t) (cos(phi) t1 + sin(phi) t2)``."""
+    t1, t2 = basis(ex, ey, ez)
+    ct = math.cos(t)
+    a = math.sin(t) * math.cos(phi)
+    b = math.sin(t) * math.sin(phi)
+    return (a * t1[0] + b * t2[0] + ct * ex, a * t1[1] + b * t2[1] + ct * ey,
+            a * t1[2] + b * t2[2] + ct * ez)  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def live_cohesion3(s, gone, box):
+    """The live drones' mean distance to their centroid (NaN if none is live).
+
+    In the periodic cube the centroid is, per axis, the circular mean of the coordinates
+    (angles 2 pi x / L), and distances are minimum images. ``gone``: bool by sorted
+    position (length 0: nobody failed).
+    """
+    n = s.shape[1]
+    masked = gone.shape[0] > 0
+    live = 0
+    c = np.zeros(3)
+    sn = np.zeros(3)
+    cs = np.zeros(3)
+    for p in range(n):
+        if masked and gone[p]:
+            continue
+        live += 1
+        for a in range(3):
+            if box > 0.0:
+                t = 2.0 * math.pi * s[a, p] / box
+                sn[a] += math.sin(t)
+                cs[a] += math.cos(t)
+            else:
+                c[a] += s[a, p]
+    if live == 0:
+        return math.nan
+    for a in range(3):
+        if box > 0.0:
+            c[a] = (math.atan2(sn[a], cs[a]) / (2.0 * math.pi)) % 1.0 * box
+        else:
+            c[a] /= live
+    total = 0.0
+    for p in range(n):
+        if masked and gone[p]:
+            continue
+        dx = minimum_image(s[X, p] - c[0], box)
+        dy = minimum_image(s[Y, p] - c[1], box)
+        dz = minimum_image(s[Z, p] - c[2], box)
+        total += math.sqrt(dx * dx + dy * dy + dz * dz)
+    return total / live
+
+
+@njit(cache=True, nogil=True)
+def _block_of(s, p, grid, box, start, runs):
+    """The runs of the 27-cell block around drone ``p``'s cell (:func:`block_runs3`)."""
+    mx, my = grid[0], grid[1]
+    inv_h = 1.0 / grid[3]
+    c = (_cell_of(s[Z, p], grid[6], inv_h, grid[2]) * my + _cell_of(s[Y, p], grid[5], inv_h, my)
+         ) * mx + _cell_of(s[X, p], grid[4], inv_h, mx)  # fmt: skip
+    return block_runs3(c, grid, box, start, runs[0], runs[1], runs[2])
+
+
+@njit(cache=True, nogil=True)
+def largest_component3(s, gone, box, radius, grid, start, brute, runs, label, queue):
+    """The size of the largest connected component of live drones (links 0 < d <= radius).
+
+    A breadth-first search over the cells (of side >= radius); ``label`` and ``queue``:
+    int64 (N,) scratch.
+    """
+    lo, hi, sh = runs
+    n = s.shape[1]
+    masked = gone.shape[0] > 0
+    r2 = radius * radius
+    for q in range(n):
+        label[q] = -2 if masked and gone[q] else -1
+    largest = 0
+    comp = 0
+    for root in range(n):
+        if label[root] != -1:
+            continue
+        label[root] = comp
+        queue[0] = root
+        head = 0
+        tail = 1
+        while head < tail:
+            a = queue[head]
+            head += 1
+            if brute:
+                for q in range(n):
+                    if label[q] == -1:
+                        dx = minimum_image(s[X, q] - s[X, a], box)
+                        dy = minimum_image(s[Y, q] - s[Y, a], box)
+                        dz = minimum_image(s[Z, q] - s[Z, a], box)
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if 0.0 < d2 <= r2:
+                            label[q] = comp
+                            queue[tail] = q
+                            tail += 1
+                continue
+            nr = _block_of(s, a, grid, box, start, runs)
+            for r in range(nr):
+                for q in range(lo[r], hi[r]):
+                    if label[q] == -1:
+                        dx = s[X, q] + sh[r, 0] - s[X, a]
+                        dy = s[Y, q] + sh[r, 1] - s[Y, a]
+                        dz = s[Z, q] + sh[r, 2] - s[Z, a]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if 0.0 < d2 <= r2:
+                            label[q] = comp
+                            queue[tail] = q
+                            tail += 1
+        largest = max(largest, tail)
+        comp += 1
+    return largest
+
+
+@njit(cache=True, nogil=True)
+def wreck_pairs3(s, gone, box, s2, grid, start, brute, runs):
+    """The pairs of a failed drone and a live one closer than the safety distance (d^2 < s2)."""
+    lo, hi, sh = runs
+    n = s.shape[1]
+    count = 0.0
+    for a in range(n):
+        if not gone[a]:
+            continue
+        if brute:
+            for q in range(n):
+                if not gone[q]:
+                    dx = minimum_image(s[X, q] - s[X, a], box)
+                    dy = minimum_image(s[Y, q] - s[Y, a], box)
+                    dz = minimum_image(s[Z, q] - s[Z, a], box)
+                    if dx * dx + dy * dy + dz * dz < s2:
+                        count += 1.0
+            continue
+        nr = _block_of(s, a, grid, box, start, runs)
+        for r in range(nr):
+            for q in range(lo[r], hi[r]):
+                if not gone[q]:
+                    dx = s[X, q] + sh[r, 0] - s[X, a]
+                    dy = s[Y, q] + sh[r, 1] - s[Y, a]
+                    dz = s[Z, q] + sh[r, 2] - s[Z, a]
+                    if dx * dx + dy * dy + dz * dz < s2:
+                        count += 1.0
+    return count
+
+
+@njit(cache=True, nogil=True)
+def radio_work3(n):
+    """The scratch space of :func:`radio_receive3` for ``n`` drones."""
+    return (np.empty(n, np.int64), np.empty(2, np.int64), np.empty(n, np.int64),
+            np.empty((3, n)), np.empty(n, np.int64), np.empty((3, n)), np.empty(n, np.int64),
+            np.empty((4, n)), np.empty(n, np.int64), np.empty(n), np.empty(27, np.int64),
+            np.empty(27, np.int64), np.empty((27, 3)))  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _nearest3(mj, d2, c, keep, rank):
+    """Into ``rank[:keep]``: the ``keep`` smallest of messages ``0 .. c - 1`` by ``(d2, mj)``,
+    in that order (labels are distinct: the order is total)."""
+    if c <= 32:
+        for e in range(c):
+            de = d2[e]
+            je = mj[e]
+            below = 0
+            for f in range(c):
+                below += 1 if (d2[f] < de) | ((d2[f] == de) & (mj[f] < je)) else 0
+            if below < keep:
+                rank[below] = e
+        return
+    for e in range(c):
+        rank[e] = e
+    for t in range(keep):
+        best = t
+        for e in range(t + 1, c):
+            a = rank[e]
+            b = rank[best]
+            if d2[a] < d2[b] or (d2[a] == d2[b] and mj[a] < mj[b]):
+                best = e
+        rank[t], rank[best] = rank[best], rank[t]
+
+
+@njit(cache=True, nogil=True)
+def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work):
+    """Stage 4 of a 3D flight with radio: the step's messages, received and kept, and the
+    layers from them (the 2D engine's ``radio_receive``, docs/realworld.md section 5).
+
+    ``s``, ``ids``, ``alpha``, ``gone``: the sorted state, labels, alpha flags and failed
+    drones (length 0: none) of step k. ``ring``: ``(rpos, rhead, rok, rcode)``, the
+    broadcasts by slot and label: float64 (slots, 3, N) twice, bool (slots, N) and int64
+    (slots, H, N) the layer code of every round; slot ``dst`` gets step k's, and the
+    messages read are slot ``src``'s (step k - delay; none where ``rok`` is false).
+    ``settings``: ``(p_loss, sigma_pos, sigma_heading, max_neighbours (0: all), reach R,
+    radius r, key, far)``. ``csr``: ``(off, nj, nd)``: each receiver's kept messages (by
+    sorted position): the senders, and rows ``dx, dy, dz, d2, ex, ey, ez`` (x_i - x_j as
+    received, its square, the received heading), grown as needed. ``work``:
+    :func:`radio_work3`.
+
+    A receiver's candidates are the senders (by their sent positions, on a grid of cells
+    of side >= R + 12.2 sigma_pos) of the 27 cells around it. A candidate within that
+    window (minimum image) gets its sensing noise; in range when ``0 < d <= R`` at the
+    received position; then the loss; then the nearest ``max_neighbours`` by ``(d^2,
+    label)``. The layers are H - 1 relay rounds over the kept messages, round r from the
+    senders' round r - 1 of step k - delay (of this step when ``src == dst``). Returns
+    ``(csr, work, delivered, lost, n_alpha)``.
+    """
+    rpos, rhead, rok, rcode = ring
+    p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = settings
+    off, nj, nd = csr
+    order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh = work
+    n = s.shape[1]
+    hops = rcode.shape[1]
+    masked = gone.shape[0] > 0
+    n_alpha = 0
+    for p in range(n):  # step k's broadcasts (a failed drone sends nothing)
+        i = ids[p]
+        for a in range(3):
+            rpos[dst, a, i] = s[a, p]
+            rhead[dst, a, i] = s[3 + a, p]
+        rok[dst, i] = not (masked and gone[p])
+        rcode[dst, 0, i] = 1 if alpha[p] else far
+        if alpha[p]:
+            n_alpha += 1
+    # The senders of step k - delay on a grid of their sent positions.
+    window = reach + NOISE_BOUND3 * sigma_pos
+    m = 0
+    for j in range(n):
+        if rok[src, j]:
+            slab[m] = j
+            for a in range(3):
+                spos[a, m] = rpos[src, a, j]
+            m += 1
+    grid = grid_shape3(spos[:, :m], box, window)
+    mx, my, mz = grid[0], grid[1], grid[2]
+    inv_h = 1.0 / grid[3]
+    brute = is_small_box(mx, box)
+    ncell = 1 if brute else mx * my * mz
+    if cstart.shape[0] < 2 * ncell + 2:
+        cstart = np.empty(2 * ncell + 2, np.int64)
+    cstart[: ncell + 1] = 0
+    for t in range(m):
+        c = 0
+        if not brute:
+            c = (_cell_of(spos[2, t], grid[6], inv_h, mz) * my
+                 + _cell_of(spos[1, t], grid[5], inv_h, my)) * mx + _cell_of(
+                spos[0, t], grid[4], inv_h, mx)  # fmt: skip
+        cell[t] = c
+        cstart[c + 1] += 1
+    for c in range(ncell):
+        cstart[c + 1] += cstart[c]
+    fill = cstart[ncell + 1 : 2 * ncell + 1]
+    fill[:] = cstart[:ncell]
+    for t in range(m):  # (labels in increasing order within a cell)
+        c = cell[t]
+        q = fill[c]
+        fill[c] = q + 1
+        order[q] = slab[t]
+        for a in range(3):
+            bpos[a, q] = spos[a, t]
+    win2 = window * window * (1.0 + 1e-12)
+    lim2 = _range_limit(reach)
+    r2 = radius * radius
+    noisy_pos = sigma_pos > 0.0
+    delivered = 0
+    lost = 0
+    total = 0
+    off[0] = 0
+    for p in range(n):
+        if masked and gone[p]:  # a failed drone receives nothing
+            off[p + 1] = total
+            continue
+        i = ids[p]
+        xi = s[X, p]
+        yi = s[Y, p]
+        zi = s[Z, p]
+        hk = _chain(_chain(key, k), i)
+        if brute:
+            nr = 1
+            lo[0] = 0
+            hi[0] = m
+            sh[0, 0] = math.nan  # (every sender at its minimum image)
+        else:
+            cc = (_cell_of(zi, grid[6], inv_h, mz) * my + _cell_of(yi, grid[5], inv_h, my)
+                  ) * mx + _cell_of(xi, grid[4], inv_h, mx)  # fmt: skip
+            nr = block_runs3(cc, grid, box, cstart, lo, hi, sh)
+        c = 0
+        for r in range(nr if not noisy_pos else 0):
+            # Without noise, the messages in range in one branch-free pass over each run:
+            # a run of the block's own image needs no minimum image (a sender in range
+            # is within R < L / 2 on each axis; one beyond L / 2 is out of range either
+            # way), the runs across the periodic faces take it.
+            if sh[r, 0] == 0.0 and sh[r, 1] == 0.0 and sh[r, 2] == 0.0:
+                for q in range(lo[r], hi[r]):
+                    dx = xi - bpos[0, q]
+                    dy = yi - bpos[1, q]
+                    dz = zi - bpos[2, q]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    j = order[q]
+                    mj[c] = j
+                    md[0, c] = dx
+                    md[1, c] = dy
+                    md[2, c] = dz
+                    md[3, c] = d2
+                    c += 1 if (d2 > 0.0) & (d2 <= lim2) & (j != i) else 0
+            else:
+                for q in range(lo[r], hi[r]):
+                    dx = minimum_image(xi - bpos[0, q], box)
+                    dy = minimum_image(yi - bpos[1, q], box)
+                    dz = minimum_image(zi - bpos[2, q], box)
+                    d2 = dx * dx + dy * dy + dz * dz
+                    j = order[q]
+                    mj[c] = j
+                    md[0, c] = dx
+                    md[1, c] = dy
+                    md[2, c] = dz
+                    md[3, c] = d2
+                    c += 1 if (d2 > 0.0) & (d2 <= lim2) & (j != i) else 0
+        for r in range(nr if noisy_pos else 0):
+            for q in range(lo[r], hi[r]):
+                j = order[q]
+                if j == i:
+                    continue
+                xj = bpos[0, q]
+                yj = bpos[1, q]
+                zj = bpos[2, q]
+                dx = minimum_image(xi - xj, box)
+                dy = minimum_image(yi - yj, box)
+                dz = minimum_image(zi - zj, box)
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 > win2:
+                    continue  # (no noise can bring it within reach)
+                hs = _chain(hk, j)
+                z1, z2 = _gaussians(hs, 1)
+                z5, _ = _gaussians(hs, 5)
+                dx = minimum_image(xi - (xj + sigma_pos * z1), box)
+                dy = minimum_image(yi - (yj + sigma_pos * z2), box)
+                dz = minimum_image(zi - (zj + sigma_pos * z5), box)
+                d2 = dx * dx + dy * dy + dz * dz
+                if not (d2 > 0.0 and d2 <= lim2):
+                    continue  # out of range: neither delivered nor lost
+                mj[c] = j
+                md[0, c] = dx
+                md[1, c] = dy
+                md[2, c] = dz
+                md[3, c] = d2
+                c += 1
+        if p_loss > 0.0:  # each in-range message lost with probability p_loss
+            for e in range(c):
+                lossu[e] = _uniform(_chain(_chain(hk, mj[e]), 0))
+            kept = 0
+            for e in range(c):
+                mj[kept] = mj[e]
+                for a in range(4):
+                    md[a, kept] = md[a, e]
+                kept += 0 if lossu[e] < p_loss else 1
+            lost += c - kept
+            c = kept
+        delivered += c
+        keep = c
+        if max_nb > 0 and c > max_nb:  # the nearest K, by (distance, label), in that order
+            keep = max_nb
+            _nearest3(mj, md[3], c, keep, rank)
+        else:
+            for e in range(c):
+                rank[e] = e
+        if total + keep > nj.shape[0]:
+            size = 2 * nj.shape[0] + keep
+            grown = np.empty(size, np.int64)
+            grown[:total] = nj[:total]
+            nj = grown
+            grown_d = np.empty((7, size))
+            grown_d[:, :total] = nd[:, :total]
+            nd = grown_d
+        for t in range(keep):
+            e = rank[t]
+            j = mj[e]
+            w = total + t
+            hx = rhead[src, 0, j]
+            hy = rhead[src, 1, j]
+            hz = rhead[src, 2, j]
+            if sigma_heading > 0.0:
+                hs = _chain(hk, j)
+                z3, _ = _gaussians(hs, 3)
+                hx, hy, hz = tilt(hx, hy, hz, sigma_heading * z3,
+                                  _TWO_PI * _uniform(_chain(hs, 7)))  # fmt: skip
+            nj[w] = j
+            for a in range(4):
+                nd[a, w] = md[a, e]
+            nd[4, w] = hx
+            nd[5, w] = hy
+            nd[6, w] = hz
+        total += keep
+        off[p + 1] = total
+    # The layers: H - 1 relay rounds.
+    for rnd in range(1, hops):
+        for p in range(n):
+            i = ids[p]
+            if alpha[p] or (masked and gone[p]):
+                rcode[dst, rnd, i] = 1 if alpha[p] else far
+                continue
+            best = far
+            for e in range(off[p], off[p + 1]):
+                if nd[3, e] <= r2:
+                    best = min(best, rcode[src, rnd - 1, nj[e]])
+            rcode[dst, rnd, i] = min(far, best + 1)
+    work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh)
+    return (off, nj, nd), work, delivered, lost, n_alpha
+
+
+@njit(cache=True, nogil=True)
+def radio_sums3(csr, alpha, gone, code, weights, ra2, forces, out):
+    """Eq. 16-17 from each drone's kept messages: rows ``AX`` ... ``FZ3`` of ``out``.
+
+    ``code``: int64 (N,) by label, the layer each sender broadcast in its last round (its
+    weight); ``forces`` as for :func:`_flight_sums3`.
+    """
+    off, nj, nd = csr
+    r_rep, r_att, k_rep, k_att = forces
+    masked = gone.shape[0] > 0
+    n = off.shape[0] - 1
+    for p in range(n):
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        if not (alpha[p] or (masked and gone[p])):
+            for e in range(off[p], off[p + 1]):
+                d2 = nd[3, e]
+                if d2 <= ra2:
+                    w = weights[code[nj[e]]]
+                    ax += w * nd[4, e]
+                    ay += w * nd[5, e]
+                    az += w * nd[6, e]
+                d = math.sqrt(d2)
+                if d <= r_att:
+                    f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
+                    fx += f * nd[0, e]
+                    fy += f * nd[1, e]
+                    fz += f * nd[2, e]
+        out[AX, p] = ax
+        out[AY, p] = ay
+        out[AZ, p] = az
+        out[FX3, p] = fx
+        out[FY3, p] = fy
+        out[FZ3, p] = fz
+
+
+@njit(cache=True, nogil=True)
+def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real=None):
     """Run one 3D flight (eq. 13-19 in 3D) in place; returns ``(last_step, k_con)``.
 
     drones, by label: ``(pos, e, knows, demanded, target, arrivals)``: float64
@@ -1008,6 +1536,24 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
         counts, waypoint, track, mean_distance, closest, totals,
         following)`` as the 2D engine's, and following: bool (N,), gets the
         drones in the informed drones' connected component at the end.
+    snapshots: ``(every, pos, e, layer, flag)``: every ``every`` steps (0:
+        none) the positions and unit headings, float64 (S, N, 3), the layer
+        codes and the scenario flags s_i (1 informed + 2 detecting), int8
+        (S, N), by label; S = max_steps // every + 1 (the 2D engine's
+        snapshots with 3-vectors).
+    real (None: none of these; docs/realworld.md, "In 3D"): the 2D engine's
+        record with 3-vectors: ``((dv_max, omega_max, vel), (fail_at, hazard,
+        wrecks), (cohesion, connectivity, separation), (settings, key,
+        delivered, lost))``, vel float64 (N, 3) by label (each drone's
+        velocity at step 0, overwritten with the last step's). Dynamics: the
+        desired velocity clamped by :func:`bounded_velocity3`; faults: a drone
+        failed by step k is masked out of every neighbour stage (its x reads
+        as +inf there), neither moves nor turns, and the hazard draws one
+        uniform a live drone after the noise (in label order); the swarm
+        metrics by :func:`live_cohesion3` and :func:`largest_component3`;
+        the radio by :func:`radio_receive3` (stage 4: layers) and
+        :func:`radio_sums3` (the velocity terms), the pair pass then counting
+        the pair statistics (physical).
     """
     pos, e_in, knows, demanded, target, arrivals = drones
     box, radius, speed, noise, weights, coefficients, regulation = model
@@ -1015,6 +1561,7 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
     ob_kind, ob_geom, ob_detect, ob_fixed = obstacles
     max_steps, threshold, patience, reference, safety = control
     deg_out, phi_out, counts, waypoint, track, mean_distance, closest, totals, following = measures
+    every, snap_pos, snap_e, snap_layer, snap_flag = snapshots
     n = pos.shape[0]
     m_obs = ob_kind.shape[0]
     hops = weights.shape[0] - 2
@@ -1081,6 +1628,52 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
     k_con = -1
     k = 0
     cap = min(speed, v_max)
+    # Real-world conditions: all off unless ``real`` is given (then compiled apart).
+    dv_max = math.inf
+    omega_max = math.pi
+    vel = np.zeros((0, 3))
+    fail_at = np.zeros(0, np.int64)
+    hazard = 0.0
+    wrecks = np.zeros(1)
+    coh_out = np.zeros(0)
+    con_out = np.zeros(0)
+    sep_out = np.zeros(0)
+    radio_set = np.zeros(6)
+    radio_key = np.zeros(1, np.uint64)
+    sent_out = np.zeros(0, np.int64)
+    lost_out = np.zeros(0, np.int64)
+    if real is not None:
+        dynamics, faults_in, swarm_out, radio_in = real
+        dv_max, omega_max, vel = dynamics
+        fail_at, hazard, wrecks = faults_in
+        coh_out, con_out, sep_out = swarm_out
+        radio_set, radio_key, sent_out, lost_out = radio_in
+    limited = dv_max < math.inf or omega_max < math.pi
+    turning = omega_max < math.pi
+    cos_om = math.cos(omega_max)
+    sin_om = math.sin(omega_max)
+    faults = fail_at.shape[0] > 0
+    record_coh = coh_out.shape[0] > 0
+    record_con = con_out.shape[0] > 0
+    record_sep = sep_out.shape[0] > 0
+    gone = np.zeros(n if faults else 0, np.bool_)  # by sorted position: failed by step k
+    hold = np.empty(n if faults else 0)
+    label = np.empty(n if record_con else 0, np.int64)
+    n_gone = 0
+    wreck_pairs_seen = 0.0
+    # Radio: the broadcasts of the last delay + 1 steps by slot and label, each
+    # receiver's kept messages (csr) and the scratch space.
+    radio = radio_set[0] > 0.0
+    delay = int(radio_set[2]) if radio else 0
+    slots = delay + 1 if radio else 0
+    nr_ = n if radio else 0
+    ring = (np.zeros((slots, 3, nr_)), np.zeros((slots, 3, nr_)), np.zeros((slots, nr_), np.bool_),
+            np.full((slots, hops, nr_), hops + 1, np.int64))  # fmt: skip
+    cap0 = 16 * nr_ + 16
+    csr = (np.zeros(nr_ + 1, np.int64), np.empty(cap0, np.int64), np.empty((7, cap0)))
+    work = radio_work3(nr_)
+    record_radio = sent_out.shape[0] > 0
+    radio_reach = max(radius, r_align, r_att)
     while True:
         # 1. Cells.
         grid = grid_shape3(st, box, reach)
@@ -1096,6 +1689,15 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
         px = st[X]
         py = st[Y]
         pz = st[Z]
+        # Faults: the drones failed by step k.
+        if faults:
+            n_gone = 0
+            for p in range(n):
+                g = fail_at[ids[p]] <= k
+                gone[p] = g
+                if g:
+                    n_gone += 1
+        masked = n_gone > 0
         # 2. Scenario flags and regulation.
         if m_obs > 0:
             distance_sum[:] = 0.0
@@ -1114,10 +1716,16 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
                             st[EX, p], st[EY, p], st[EZ, p],
                         )  # fmt: skip
                 regulated[p] = kn[p] or (regulation and detects[p])
-        alpha = regulated if m_obs > 0 else kn
+                if masked and gone[p]:  # a failed drone detects nothing and leads nobody
+                    detects[p] = False
+                    regulated[p] = False
+        elif masked:
+            for p in range(n):
+                regulated[p] = kn[p] and not gone[p]
+        alpha = regulated if m_obs > 0 or masked else kn
         # 3. Path: the informed drones' demanded headings.
         for p in range(n):
-            if not kn[p]:
+            if not kn[p] or (masked and gone[p]):
                 continue
             i = ids[p]
             if p_count == 0:
@@ -1152,8 +1760,34 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
                     dem[0, p] = avoid[0, p]
                     dem[1, p] = avoid[1, p]
                     dem[2, p] = avoid[2, p]
-        # 4. Layers.
-        n_alpha = layers3(st, alpha, layer, box, radius, hops, grid, start, brute, runs, queue)
+        # 4. Layers (failed drones masked out: no one reaches them).
+        src = 0
+        if radio:  # each drone's, from the messages it kept (slot src: step k - delay)
+            dst = k % slots
+            src = (k + 1) % slots if delay > 0 else dst
+            settings = (radio_set[1], radio_set[4], radio_set[5], int(radio_set[3]),
+                        radio_reach, radius, radio_key[0], hops + 1)  # fmt: skip
+            csr, work, sent_k, lost_k, n_alpha = radio_receive3(
+                st, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work
+            )
+            final_code = ring[3][dst, hops - 1]
+            for p in range(n):
+                layer[p] = final_code[ids[p]]
+            if record_radio:
+                sent_out[k] = sent_k
+                lost_out[k] = lost_k
+        else:
+            if masked:
+                for p in range(n):
+                    if gone[p]:
+                        hold[p] = px[p]
+                        px[p] = math.inf
+            n_alpha = layers3(st, alpha, layer, box, radius, hops, grid, start, brute, runs,
+                              queue)  # fmt: skip
+            if masked:
+                for p in range(n):
+                    if gone[p]:
+                        px[p] = hold[p]
         # 5. Measurements of step k.
         deg = 0.0
         if stop_on_deg or record_deg or record_phi:
@@ -1166,7 +1800,8 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
                 phi_out[k] = phi
         if counts.shape[0] > 0:
             for p in range(n):
-                counts[k, layer[p] - 1] += 1
+                if not (masked and gone[p]):  # failed drones are in no layer
+                    counts[k, layer[p] - 1] += 1
         if waypoint.shape[0] > 0:
             cxs = 0.0
             cys = 0.0
@@ -1179,18 +1814,53 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
             track[k] = cross_track3(cxs / n, cys / n, czs / n, wp, closed, path_heading, origin)
             for mo in range(m_obs):
                 mean_distance[k, mo] = distance_sum[mo] / n
+        if every > 0 and k % every == 0:
+            row = k // every
+            for p in range(n):
+                i = ids[p]
+                for a in range(3):
+                    snap_pos[row, i, a] = st[a, p]
+                    snap_e[row, i, a] = st[3 + a, p]
+                snap_layer[row, i] = layer[p]
+                snap_flag[row, i] = (1 if kn[p] else 0) + (2 if detects[p] else 0)
         for p in range(n):
             w = weights[layer[p]]
             wv[0, p] = w * st[EX, p]
             wv[1, p] = w * st[EY, p]
             wv[2, p] = w * st[EZ, p]
-        step2 = flight_sums3(st, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
-                             sums)  # fmt: skip
+        if masked:
+            for p in range(n):
+                if gone[p]:
+                    hold[p] = px[p]
+                    px[p] = math.inf
+        step2 = flight_sums3(st, wv, box, grid, start, brute, ra2, forces, reach2, s2,
+                             math.inf if record_sep else best2, sums)  # fmt: skip
         for p in range(n):
+            if masked and gone[p]:
+                continue
             close_pairs += 0.5 * (sums[CLOSE3, p] - self_close)
             if sums[ZERO3, p] > 1.0:  # another drone at the same point
                 step2 = 0.0
         best2 = min(best2, step2)
+        if radio:  # alignment and forces from the kept messages (the pairs: statistics alone)
+            radio_sums3(csr, alpha, gone, ring[3][src, hops - 1], weights, ra2, forces, sums)
+        if masked:
+            for p in range(n):
+                if gone[p]:
+                    px[p] = hold[p]
+            if s2 > 0.0:
+                wreck_pairs_seen += wreck_pairs3(st, gone, box, s2, grid, start, brute, runs)
+        if record_sep:
+            sep_out[k] = math.sqrt(step2)
+        if record_coh:
+            coh_out[k] = live_cohesion3(st, gone, box)
+        if record_con:
+            con_out[k] = (
+                largest_component3(st, gone, box, radius, grid, start, brute, runs, label, queue)
+                / (n - n_gone)
+                if n_gone < n
+                else math.nan
+            )
         # 6. Stop.
         if stop_on_deg:
             if deg >= threshold:
@@ -1213,8 +1883,14 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
             for i in range(n):
                 draws[i, 0] = rng.uniform(c_lo, 1.0)
                 draws[i, 1] = rng.uniform(0.0, _TWO_PI)
+        if hazard > 0.0:  # each live drone fails at the next step with probability hazard
+            for i in range(n):
+                if fail_at[i] > k and rng.uniform(0.0, 1.0) < hazard:
+                    fail_at[i] = k + 1
         # 8. Velocity, 9. move.
         for p in range(n):
+            if masked and gone[p]:  # a failed drone neither moves nor turns
+                continue
             i = ids[p]
             c = draws[i, 0]
             ph = draws[i, 1]
@@ -1249,6 +1925,24 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
                     a = st[EX, p]
                     b = st[EY, p]
                     cz = st[EZ, p]
+            if limited:  # dynamics: the velocity change and the turn of a step bounded
+                vx, vy, vz, changed = bounded_velocity3(
+                    (vx, vy, vz), (vel[i, 0], vel[i, 1], vel[i, 2]), (st[EX, p], st[EY, p],
+                    st[EZ, p]), dv_max, turning, omega_max, cos_om, sin_om,
+                )  # fmt: skip
+                if changed:
+                    norm = _norm3(vx, vy, vz)
+                    if norm > 0.0:
+                        a = vx / norm
+                        b = vy / norm
+                        cz = vz / norm
+                    else:
+                        a = st[EX, p]
+                        b = st[EY, p]
+                        cz = st[EZ, p]
+                vel[i, 0] = vx
+                vel[i, 1] = vy
+                vel[i, 2] = vz
             xn = px[p] + vx
             yn = py[p] + vy
             zn = pz[p] + vz
@@ -1278,9 +1972,19 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
             st, st_to = st_to, st
             kn, kn_to = kn_to, kn
             ids, ids_to = ids_to, ids
-        layers3(st, kn, layer, box, radius, n + 1, grid, start, brute, runs, queue)
+        roots = kn.copy()
+        if faults:  # failed drones are in no component and lead nobody
+            for p in range(n):
+                gone[p] = fail_at[ids[p]] <= k
+                if gone[p]:
+                    roots[p] = False
+                    hold[p] = st[X, p]
+                    st[X, p] = math.inf
+        layers3(st, roots, layer, box, radius, n + 1, grid, start, brute, runs, queue)
         for p in range(n):
-            following[ids[p]] = layer[p] <= n + 1
+            following[ids[p]] = layer[p] <= n + 1 and not (faults and gone[p])
+            if faults and gone[p]:
+                st[X, p] = hold[p]
     for p in range(n):
         i = ids[p]
         for a in range(3):
@@ -1290,4 +1994,5 @@ def fly3(drones, model, path, obstacles, control, rng, measures):
         totals[0] = math.sqrt(best2)
         totals[1] = close_pairs
         totals[2] = hits
+    wrecks[0] = wreck_pairs_seen
     return k, k_con

@@ -232,10 +232,14 @@ def _encode(array: np.ndarray) -> str:
 
 def bounds(frames: Frames) -> tuple[np.ndarray, np.ndarray]:
     """Per axis, the range positions are quantised over: [0, L] in the box (z too, in 3D,
-    widened to the drones' range if it leaves it), else min to max."""
+    widened to the drones' range if it leaves it), else min to max; a 3D flight's in open
+    space also takes in its waypoints, spheres and cylinders' discs (the scene the page's
+    orbit view fits and clips half-spaces and cylinders to: :func:`scene_bounds3`)."""
     pos = frames.positions
     lo = pos.min(axis=(0, 1)).astype(np.float64)
     hi = pos.max(axis=(0, 1)).astype(np.float64)
+    if frames.dims == 3 and frames.box is None and frames.scenario is not None:
+        lo, hi = scene_bounds3(lo, hi, frames.scenario)
     if frames.box is not None:
         lo[:2], hi[:2] = 0.0, frames.box
         if frames.dims == 3:  # the cube [0, L]^3 (a z outside it widens the range)
@@ -243,6 +247,37 @@ def bounds(frames: Frames) -> tuple[np.ndarray, np.ndarray]:
     same = hi - lo <= 1e-12 * np.maximum(1.0, np.abs(lo))
     hi[same] = lo[same] + 1.0
     return lo, hi
+
+
+def scene_bounds3(
+    lo: np.ndarray, hi: np.ndarray, scenario: dict[str, Any]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The drones' range ``[lo, hi]`` widened to a 3D flight's scene: its waypoints, each
+    sphere, each cylinder's disc (along x and y: it is unbounded along z), and the plane of
+    a half-space square to an axis when it lies within one span of the range (its point
+    kept in sight, as the 2D view does); then 5 % of the largest span each side."""
+    lo, hi = lo.astype(np.float64), hi.astype(np.float64)
+    points: list[np.ndarray] = []
+    path = scenario.get("path") or {}
+    if path.get("type") == "waypoints":
+        points += [np.asarray(w, dtype=float) for w in path["points"]]
+    span = float(max(hi - lo))
+    for o in scenario.get("obstacles", []):
+        if o.get("type") == "sphere":
+            c, r = np.asarray(o["center"], dtype=float), float(o["radius"])
+            points += [c - r, c + r]
+        elif o.get("type") == "cylinder":
+            (x, y), r = o["center_xy"], float(o["radius"])
+            points += [np.array([x - r, y - r, np.nan]), np.array([x + r, y + r, np.nan])]
+        elif o.get("type") == "half_space":
+            n, q = np.asarray(o["normal"], dtype=float), np.asarray(o["point"], dtype=float)
+            a = int(np.argmax(np.abs(n)))
+            if abs(n[a]) > 1.0 - 1e-9 and lo[a] - span <= q[a] <= hi[a] + span:
+                points.append(np.where(np.arange(3) == a, q[a], np.nan))
+    for p in points:
+        lo, hi = np.fmin(lo, p), np.fmax(hi, p)  # (NaN: no bound on that axis)
+    pad = 0.05 * float(max(hi - lo))
+    return lo - pad, hi + pad
 
 
 def quantise(frames: Frames) -> dict[str, np.ndarray]:
@@ -284,6 +319,8 @@ def _meta(
     drawn = None
     if scenario is not None:
         drawn = {"path": scenario.get("path"), "obstacles": scenario.get("obstacles", [])}
+        # Keys sorted: a Trajectory and its file (config written sorted) give the same page.
+        drawn = json.loads(json.dumps(drawn, sort_keys=True))
     return {
         "format": FORMAT,
         "title": title,

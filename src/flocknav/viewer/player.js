@@ -297,7 +297,7 @@
     }
     const sc = data.scenario;
     if (!sc) return;
-    if (D === 2) (sc.obstacles || []).forEach(drawObstacle);
+    (sc.obstacles || []).forEach(D === 2 ? drawObstacle : drawObstacle3);
     if (sc.path && sc.path.type === "waypoints") {
       ctx.strokeStyle = "#2a9d8f";
       ctx.lineWidth = 1.5;
@@ -307,7 +307,7 @@
       ctx.setLineDash([]);
       ctx.fillStyle = "#2a9d8f";
       sc.path.points.forEach((p) => {
-        const s = project(p[0], p[1], 0);
+        const s = project(p[0], p[1], p[2] || 0);
         ctx.fillRect(s[0] - 3, s[1] - 3, 6, 6);
       });
     }
@@ -349,6 +349,79 @@
     } else if (o.type === "segment") {
       ctx.lineWidth = 3;
       line([o.a, o.b], false);
+      ctx.stroke();
+    }
+  }
+
+  // 3D obstacles in grey: a half-space as its plane clipped to the scene's box [lo, hi]
+  // (the polygon where the plane crosses the box's edges), a sphere as its outline and
+  // wireframe, a vertical cylinder as its rims and sides over the box's height.
+  function planePolygon(p, n) {
+    const corner = (k) => [0, 1, 2].map((a) => ((k >> a) & 1 ? hi[a] : lo[a]));
+    const dist = (c) => (c[0] - p[0]) * n[0] + (c[1] - p[1]) * n[1] + (c[2] - p[2]) * n[2];
+    const pts = [];
+    for (let a = 0; a < 8; a++) {
+      const ca = corner(a), da = dist(ca);
+      if (da === 0) pts.push(ca);
+      for (let b = a + 1; b < 8; b++) {
+        const x = a ^ b;
+        if (x & (x - 1)) continue; // not an edge
+        const cb = corner(b), db = dist(cb);
+        if (da * db < 0) {
+          const t = da / (da - db);
+          pts.push([0, 1, 2].map((k) => ca[k] + t * (cb[k] - ca[k])));
+        }
+      }
+    }
+    if (pts.length < 3) return [];
+    const c = [0, 1, 2].map((k) => pts.reduce((s, q) => s + q[k], 0) / pts.length);
+    const u = [0, 1, 2].map((k) => pts[0][k] - c[k]);
+    const w = [n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2], n[0] * u[1] - n[1] * u[0]];
+    const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    const angle = (q) => { const d = [0, 1, 2].map((k) => q[k] - c[k]); return Math.atan2(dot(d, w), dot(d, u)); };
+    return pts.sort((a, b) => angle(a) - angle(b));
+  }
+  function ring(cx, cy, cz, r, axis) {
+    const pts = [];
+    for (let k = 0; k < 48; k++) {
+      const t = 2 * Math.PI * k / 48, a = r * Math.cos(t), b = r * Math.sin(t);
+      pts.push(axis === 2 ? [cx + a, cy + b, cz] : axis === 1 ? [cx + a, cy, cz + b] : [cx, cy + a, cz + b]);
+    }
+    return pts;
+  }
+  function drawObstacle3(o) {
+    ctx.fillStyle = "rgba(90, 90, 90, 0.22)";
+    ctx.strokeStyle = "#555";
+    ctx.lineWidth = 1;
+    if (o.type === "half_space") {
+      const poly = planePolygon(o.point, o.normal);
+      if (!poly.length) return;
+      line(poly, true);
+      ctx.fill();
+      ctx.lineWidth = 2;
+      ctx.stroke();
+    } else if (o.type === "sphere") {
+      const [x, y, z] = o.center, r = o.radius, c = project(x, y, z);
+      const k = cam.s * cam.persp / Math.max(cam.persp + c[2], 0.05 * cam.persp);
+      ctx.beginPath();
+      ctx.arc(c[0], c[1], r * k, 0, 2 * Math.PI);
+      ctx.fill();
+      ctx.stroke();
+      ctx.globalAlpha = 0.6;
+      [ring(x, y, z, r, 2), ring(x, y, z, r, 1), ring(x, y, z, r, 0)].forEach((pts) => {
+        line(pts, true);
+        ctx.stroke();
+      });
+      ctx.globalAlpha = 1;
+    } else if (o.type === "cylinder") {
+      const [x, y] = o.center_xy, r = o.radius;
+      const bottom = ring(x, y, lo[2], r, 2), top = ring(x, y, hi[2], r, 2);
+      [bottom, top].forEach((pts) => { line(pts, true); ctx.fill(); ctx.stroke(); });
+      ctx.beginPath();
+      for (let k = 0; k < 48; k += 6) {
+        const s = project(...bottom[k]), t = project(...top[k]);
+        ctx.moveTo(s[0], s[1]); ctx.lineTo(t[0], t[1]);
+      }
       ctx.stroke();
     }
   }
@@ -423,8 +496,13 @@
     if (box) add("periodic box L = " + fmt(box), ["line-swatch", "border-top: 1px solid #333"]);
     const sc = data.scenario;
     if (sc && sc.path && sc.path.type === "waypoints") add("path (waypoints)", ["line-swatch", "color: #2a9d8f"]);
-    if (sc && sc.path && sc.path.type === "constant") add("path: constant heading " + fmt(sc.path.heading) + " rad", ["swatch", "background: none"]);
-    if (sc && (sc.obstacles || []).length) add("obstacle (dashed: detection)", ["swatch", "background: rgba(90,90,90,0.4)"]);
+    if (sc && sc.path && sc.path.type === "constant") {
+      const climb = D === 3 && sc.path.elevation ? ", elevation " + fmt(sc.path.elevation) + " rad" : "";
+      add("path: constant heading " + fmt(sc.path.heading) + " rad" + climb, ["swatch", "background: none"]);
+    }
+    if (sc && (sc.obstacles || []).length) {
+      add(D === 3 ? "obstacle" : "obstacle (dashed: detection)", ["swatch", "background: rgba(90,90,90,0.4)"]);
+    }
     add("followed drone", ["swatch", "border: 2px solid #ff7f0e; border-radius: 50%"]);
   }
   function fmt(v) { return Number(v).toPrecision(4).replace(/\.?0+$/, ""); }
