@@ -159,3 +159,27 @@ def test_a_sweep_of_kind_order_gives_the_same_points(tmp_path):
         SweepSpec("order", {"max_steps": 5})
     with pytest.raises(ValueError, match=r"^steps: got 0"):
         SweepSpec("order", {"steps": 0})
+
+
+def test_a_3d_steady_state_is_the_recorded_3d_trial():
+    """phi of a 3D steady-state trial = |mean unit heading| of the same trial, recorded."""
+    from flocknav.order import trial_moments
+    from flocknav.params import RunParams
+
+    params = fn.AlignmentParams(agents=60, box=2.7, noise=1.5, dim=3, **VEM)
+    got = trial_moments(params, transient=20, steps=30, every=3, seed=4, trial=1)
+    run = RunParams(threshold=None, max_steps=49, record_every=1)
+    rec = fn.run_trial(params, run, seed=4, trial=1).recording
+    assert rec is not None and rec.headings.shape == (50, 60, 3)
+    phi = np.linalg.norm(rec.headings.mean(axis=1), axis=1)[20::3]
+    np.testing.assert_allclose(got, moments(phi), rtol=0.0, atol=1e-14)
+
+
+def test_noise_orders_a_3d_flock_and_the_cube_side_follows_the_density():
+    """In 3D too, small noise orders a VEM flock and large noise does not (phi ~ N^-1/2)."""
+    params = fn.AlignmentParams(agents=120, box=1.0, speed=0.03, dim=3, **VEM)
+    points = grid_points(params, [0.3, 6.0], [3.0])
+    assert [p.box for p in points] == [pytest.approx(40.0 ** (1 / 3), abs=1e-15)] * 2
+    low, high = run_curve(points, transient=300, steps=200, trials=2, seed=0)
+    assert low.phi_mean > 0.9
+    assert high.phi_mean < 0.3

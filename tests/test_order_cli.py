@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 import flocknav as fn
 from flocknav.cli import app
 from flocknav.order import run_order
+from flocknav.params import DENSITY_3D
 
 runner = CliRunner()
 SMALL = ["order", "--agents", "30", "--transient", "20", "--steps", "30", "--trials", "2",
@@ -120,3 +121,16 @@ def test_order_records_every_point_and_writes_its_page(tmp_path):
     one = tmp_path / "one.nc"
     assert invoke(*SMALL, "--noise", "2", "--record", str(one)).exit_code == 0
     assert Trajectory.read(one).x.shape[0] == 2
+
+
+def test_order_in_3d_takes_the_3d_density_and_equals_the_api():
+    result = invoke("order", "--agents", "40", "--transient", "20", "--steps", "30", "--trials", "2",
+                    "--dim", "3", "--noise", "1.5", "--json")  # fmt: skip
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    box = (40 / DENSITY_3D) ** (1 / 3)
+    assert summary["box"] == pytest.approx(box, abs=1e-15)
+    params = fn.AlignmentParams.for_model("vem", agents=40, box=box, noise=1.5, dim=3)
+    api = run_order(params, transient=20, steps=30, trials=2, seed=0).summary()
+    assert summary["points"][0]["phi_mean"] == pytest.approx(api["phi_mean"], abs=1e-15)
+    assert summary["points"][0]["density"] == pytest.approx(DENSITY_3D, abs=1e-12)

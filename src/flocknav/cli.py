@@ -22,7 +22,14 @@ from typer.core import TyperGroup
 
 from flocknav import options as option_table
 from flocknav.files import atomic
-from flocknav.params import AlignmentParams, RunParams, check_int, parse_integer, parse_real
+from flocknav.params import (
+    DENSITY_3D,
+    AlignmentParams,
+    RunParams,
+    check_int,
+    parse_integer,
+    parse_real,
+)
 from flocknav.resources import cap_workers
 from flocknav.setups import BATCH_KEYS, KEYS, build, check_weights
 
@@ -497,7 +504,10 @@ def _order(options: dict[str, Any]) -> None:
         _check_files(out, record, plot)
         check_weights(values)
         noises = _floats("noise", str(values.pop("noise")))
-        densities = _floats("density", str(values.pop("density")))
+        density = values.pop("density")
+        if given["density"] is None and values.get("dim") == 3:
+            density = f"{DENSITY_3D:g}"
+        densities = _floats("density", str(density))
         if given["box"] is not None and given["density"] is not None:
             raise ValueError("density: give either box or density, not both")
         run = {k: values.pop(k) for k in ("transient", "steps", "every")}
@@ -513,7 +523,7 @@ def _order(options: dict[str, Any]) -> None:
         box = values.pop("box")
         if box is None:  # (each point's box is set from its density below)
             box = box_at(values.get("agents", option_table.default("order", "agents")),
-                         densities[0])  # fmt: skip
+                         densities[0], values.get("dim", 2))  # fmt: skip
         base = AlignmentParams.for_model(model, **values, box=box)
         points = grid_points(base, noises, None if given["box"] is not None else densities)
         check_order_memory(base, run["transient"], run["steps"], batch["workers"], batch["trials"])
@@ -522,7 +532,7 @@ def _order(options: dict[str, Any]) -> None:
                                  record_every=record_every)  # fmt: skip
         if record is not None or view is not None:
             check_trials_memory(base, recorded_run, batch["trials"], batch["workers"])
-        _check_view(view, recorded_run.max_steps // record_every + 1, base.agents)
+        _check_view(view, recorded_run.max_steps // record_every + 1, base.agents, base.dim)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     _compile_notice("order")

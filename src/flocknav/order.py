@@ -32,7 +32,7 @@ import numpy as np
 
 from flocknav.params import MAX_INT, AlignmentParams, RunParams, check_int, check_real, columns
 from flocknav.simulate import advance, map_trials, trial_seed
-from flocknav.state import paper_initial_state
+from flocknav.state import initial_state
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -195,7 +195,7 @@ def trial_moments(
 ) -> np.ndarray:
     """One steady-state trial from the paper's initial condition: its phi moments (3,)."""
     rng = np.random.default_rng(trial_seed(seed, trial))
-    state = paper_initial_state(params, rng)
+    state = initial_state(params, rng)
     run = RunParams(threshold=None, max_steps=transient + steps - 1)
     phi = advance(params, run, state, rng, phi_only=True)[4]
     return moments(phi[transient::every])
@@ -234,23 +234,25 @@ def grid_points(
     """The parameter sets of a curve: every noise (and density: the box for N at it) in turn.
 
     Without densities every point keeps ``params.box``; with them, the box is
-    sqrt(N / density) exactly (not rounded), so a point's density is the one
-    asked for.
+    sqrt(N / density) (3D: the cube root) exactly (not rounded), so a point's
+    density is the one asked for.
     """
     etas = _values("noise", noises)
     boxes = [params.box]
     if densities is not None:
-        boxes = [box_at(params.agents, density) for density in _values("density", densities)]
+        boxes = [box_at(params.agents, density, params.dim)
+                 for density in _values("density", densities)]  # fmt: skip
     return [replace(params, noise=eta, box=box) for box in boxes for eta in etas]
 
 
-def box_at(agents: int, density: float) -> float:
-    """The side sqrt(N / density) of the box of ``agents`` drones at ``density``, unrounded.
+def box_at(agents: int, density: float, dim: int = 2) -> float:
+    """The side sqrt(N / density) (3D: the cube root) of the box of ``agents`` drones at
+    ``density``, unrounded.
 
     (:func:`flocknav.box_for_density` rounds it to the paper's sizes.)
     """
     check_real("density", density, gt=0.0)
-    return math.sqrt(agents / density)
+    return math.sqrt(agents / density) if dim == 2 else (agents / density) ** (1.0 / 3.0)
 
 
 def _values(name: str, values: Any) -> list[float]:

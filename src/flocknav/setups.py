@@ -13,6 +13,7 @@ from typing import Any
 
 from flocknav import options
 from flocknav.params import (
+    DENSITY_3D,
     WEIGHT_NAMES,
     AlignmentParams,
     RunParams,
@@ -108,8 +109,11 @@ def _order(values: dict[str, Any]) -> tuple[AlignmentParams, dict[str, int]]:
     if "box" in values and density is not None:
         raise ValueError("density: give either box or density, not both")
     if "box" not in values:
-        density = float(options.default("order", "density")) if density is None else density
-        values["box"] = box_at(values.get("agents", options.default("order", "agents")), density)
+        dim = values.get("dim", 2)
+        if density is None:
+            density = DENSITY_3D if dim == 3 else float(options.default("order", "density"))
+        values["box"] = box_at(values.get("agents", options.default("order", "agents")), density,
+                               dim)  # fmt: skip
     return AlignmentParams.for_model(model, **values), run
 
 

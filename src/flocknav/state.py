@@ -188,6 +188,11 @@ def initial_state_3d(params: AlignmentParams, rng: np.random.Generator) -> State
     return State3(pos, e, alpha, demanded)
 
 
+def initial_state(params: AlignmentParams, rng: np.random.Generator) -> State | State3:
+    """The paper's initial condition in ``params.dim`` dimensions (2D or 3D, as above)."""
+    return initial_state_3d(params, rng) if params.dim == 3 else paper_initial_state(params, rng)
+
+
 def consistency_3d(
     headings: np.ndarray, reference: np.ndarray | None, alpha: np.ndarray | None = None
 ) -> float:

@@ -202,9 +202,9 @@ def run_3d_kbeta(settings: Settings) -> Outcome:
     values = K_BETAS_QUICK if settings.quick else K_BETAS
     trials = settings.count(100, 6)
     boxes = {2: 7.0, 3: side(201, dim=3)}
-    labels = [{"dim_value": d, "k_beta_value": b} for d in boxes for b in values]
-    points = [paper_params(k_beta=lab["k_beta_value"], box=boxes[lab["dim_value"]],
-                           dim=lab["dim_value"]) for lab in labels]  # fmt: skip
+    grid = [(d, b) for d in boxes for b in values]
+    labels: list[dict[str, Any]] = [{"dim_value": d, "k_beta_value": b} for d, b in grid]
+    points = [paper_params(k_beta=b, box=boxes[d], dim=d) for d, b in grid]
     frame = run_points(points, RunParams(max_steps=KBETA_MAX_STEPS), trials, settings, labels)
     rows = point_summaries(frame, ["dim", "k_beta"])
     arrays = k_con_arrays(frame)
