@@ -95,14 +95,20 @@ def test_the_physics_page_examples_run(tmp_path):
     page = (Path(__file__).resolve().parents[1] / "docs" / "physics.md").read_text()
     for code in re.findall(r"```python\n(.*?)```", page, flags=re.S):
         exec(compile(code, "docs/physics.md", "exec"), {})
-    (command,) = re.findall(r"```bash\n(.*?)```", page, flags=re.S)
-    assert command.startswith("flocknav order ")
+    flat, cube = re.findall(r"```bash\n(.*?)```", page, flags=re.S)
     exe = Path(sys.executable).parent / "flocknav"
-    done = subprocess.run(command.replace("flocknav", str(exe), 1).split(), cwd=tmp_path,
-                          capture_output=True, text=True, check=False)  # fmt: skip
-    assert done.returncode == 0, done.stderr
+    out = {}
+    for name, command in (("flat", flat), ("cube", cube)):
+        assert command.startswith("flocknav order ")
+        done = subprocess.run(command.replace("flocknav", str(exe), 1).split(), cwd=tmp_path,
+                              capture_output=True, text=True, check=False)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        out[name] = done.stdout
     assert (tmp_path / "phi.png").stat().st_size > 10_000
-    assert "noise model angular  (each drone counts itself)" in done.stdout
+    assert "noise model angular  (each drone counts itself)" in out["flat"]
+    assert "noise model angular  in 3D" in out["cube"]
+    phi = [float(line.split()[3]) for line in out["cube"].splitlines()[3:6]]
+    assert phi[0] > 0.9 and phi[2] < 0.1  # ordered at eta = 0.5, not at 6 (N = 400)
 
 
 def test_order_records_every_point_and_writes_its_page(tmp_path):
@@ -124,8 +130,8 @@ def test_order_records_every_point_and_writes_its_page(tmp_path):
 
 
 def test_order_in_3d_takes_the_3d_density_and_equals_the_api():
-    result = invoke("order", "--agents", "40", "--transient", "20", "--steps", "30", "--trials", "2",
-                    "--dim", "3", "--noise", "1.5", "--json")  # fmt: skip
+    result = invoke("order", "--agents", "40", "--transient", "20", "--steps", "30",
+                    "--trials", "2", "--dim", "3", "--noise", "1.5", "--json")  # fmt: skip
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     box = (40 / DENSITY_3D) ** (1 / 3)

@@ -553,7 +553,8 @@ def _order(options: dict[str, Any]) -> None:
     lines = [
         f"flocknav order: {base.model}  N = {base.agents}  v0 = {base.speed:g}  "
         f"r = {base.radius:g}  noise model {base.noise_model}"
-        f"{'  (each drone counts itself)' if base.include_self else ''}",
+        f"{'  (each drone counts itself)' if base.include_self else ''}"
+        f"{'  in 3D' if base.dim == 3 else ''}",
         f"  {batch['trials']} trials a point; transient {run['transient']}, then "
         f"{run['steps']} steps sampled every {run['every']}",
         "      noise  density      box     phi_mean   phi_sem  susceptibility   binder",
