@@ -258,3 +258,214 @@ def test_a_delay_longer_than_the_run_is_refused():
         run_flight(FlockingParams(delay=11), replace(navigation_scenario(), max_steps=10))
     with pytest.raises(ValueError, match=r"^max_neighbours: got -2, must be an integer >= 1"):
         FlockingParams(max_neighbours=-2)
+
+
+# --- the receive stage against a plain oracle --------------------------------------------
+
+
+def _minimum_image(d, box):
+    if box > 0:
+        return np.where(d > box / 2, d - box, np.where(d < -box / 2, d + box, d))
+    return d
+
+
+def oracle_receive(case, k, src, dst):
+    """Stage 4 by the rules of docs/realworld.md section 5, receiver by receiver, in Python.
+
+    Returns, by sorted position, each receiver's kept messages (sender, d2,
+    dx, dy, u, v, in (d2, sender) order), its layer codes of rounds 1 .. H - 1
+    and its sums (SA, CA, FX, FY), and the step's delivered and lost counts.
+    With no delay (``src == dst``) the messages are this step's broadcasts.
+    """
+    s, ids, alpha, gone, ring, settings, box, weights, ra2, forces = case
+    p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = settings
+    r_rep, r_att, k_rep, k_att = forces
+    key = int(key)
+    n = s.shape[1]
+    hops = ring[5].shape[1]
+    live = ~gone if gone.shape[0] else np.ones(n, np.bool_)
+    sx, sy, su, sv, sok = (a[src].copy() for a in ring[:5])
+    code = ring[5][src].copy()
+    if src == dst:  # (this step's broadcasts)
+        sx[ids], sy[ids], su[ids], sv[ids], sok[ids] = s[0], s[1], s[2], s[3], live
+        code[0, ids] = np.where(alpha, 1, far)
+    kept = []
+    delivered = lost = 0
+    for p in range(n):
+        i = int(ids[p])
+        heard = []
+        for j in np.flatnonzero(sok) if live[p] else []:
+            j = int(j)
+            if j == i:
+                continue
+            xj, yj = sx[j], sy[j]
+            if sigma_pos > 0:
+                z1, z2 = control._gaussians(key, k, i, j, 1)
+                xj, yj = xj + sigma_pos * z1, yj + sigma_pos * z2
+            dx = float(_minimum_image(s[0, p] - xj, box))
+            dy = float(_minimum_image(s[1, p] - yj, box))
+            d2 = dx * dx + dy * dy
+            if not (d2 > 0 and (d2 <= reach * reach or math.sqrt(d2) <= reach)):
+                continue
+            if not arrives(key, k, i, j, p_loss):
+                lost += 1
+                continue
+            u, v = su[j], sv[j]
+            if sigma_heading > 0:
+                z3, _ = control._gaussians(key, k, i, j, 3)
+                u, v = control._turn(u, v, sigma_heading * z3)
+            heard.append((d2, j, dx, dy, u, v))
+        delivered += len(heard)
+        heard.sort(key=lambda m: (m[0], m[1]))
+        kept.append(heard[:max_nb] if max_nb > 0 else heard)
+    codes = np.zeros((hops - 1, n), np.int64)  # (by sorted position)
+    for r in range(1, hops):
+        for p in range(n):
+            near = [code[r - 1, m[1]] + 1 for m in kept[p] if m[0] <= radius * radius]
+            codes[r - 1, p] = 1 if alpha[p] else min([far, *near]) if live[p] else far
+        if src == dst:  # (round r of this step, heard in round r + 1)
+            code[r, ids] = codes[r - 1]
+    sums = []
+    for p in range(n):
+        sa = ca = fx = fy = 0.0
+        for d2, j, dx, dy, u, v in kept[p] if live[p] and not alpha[p] else []:
+            if d2 <= ra2:
+                w = weights[code[hops - 1, j]]
+                ca += w * u
+                sa += w * v
+            d = math.sqrt(d2)
+            if d <= r_att:
+                f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
+                fx += f * dx
+                fy += f * dy
+        sums.append((sa, ca, fx, fy))
+    return kept, codes.T.tolist(), sums, delivered, lost
+
+
+def receive_case(seed, n, box, hops=2, p_loss=0.3, sigma_pos=0.0, sigma_heading=0.0, max_nb=5,
+                 failed=0.0, silent=0.1, lattice=False):  # fmt: skip
+    """A random stage-4 input: the receivers (in random order), the senders' slot, the settings.
+
+    ``box``: the periodic box's side (0: the open plane, the senders' positions
+    then spread wider than the receivers'); ``lattice``: positions on a grid
+    of step 0.5, so that many distances are equal (ties by label) and some
+    exactly R; ``silent``, ``failed``: the fractions that sent nothing and
+    that receive nothing.
+    """
+    rng = np.random.default_rng(seed)
+    side = box if box > 0 else 6.0
+    if lattice:
+        pts = np.arange(0.0, side, 0.5)
+        pos = np.stack([rng.choice(pts, n), rng.choice(pts, n)])
+        sent = np.stack([rng.choice(pts, n), rng.choice(pts, n)])
+    else:
+        pos = rng.uniform(0, side, (2, n))
+        sent = (pos + rng.normal(0, 0.4, (2, n))) % side if box > 0 else rng.uniform(-1, 7, (2, n))
+    th = rng.uniform(-np.pi, np.pi, n)
+    s = np.zeros((5, n))
+    s[0], s[1], s[2], s[3], s[4] = pos[0], pos[1], np.cos(th), np.sin(th), th
+    ids = rng.permutation(n)
+    alpha = rng.random(n) < 0.1
+    gone = rng.random(n) < failed if failed > 0 else np.zeros(0, np.bool_)
+    slots, src = 3, 1
+    far = hops + 1
+    ring = (np.zeros((slots, n)), np.zeros((slots, n)), np.zeros((slots, n)),
+            np.zeros((slots, n)), np.zeros((slots, n), np.bool_),
+            np.full((slots, hops, n), far, np.int64))  # fmt: skip
+    ring[0][src], ring[1][src] = sent[0], sent[1]
+    ph = rng.uniform(-np.pi, np.pi, n)
+    ring[2][src], ring[3][src] = np.cos(ph), np.sin(ph)
+    ring[4][src] = rng.random(n) >= silent
+    ring[5][src] = rng.integers(1, far + 1, (hops, n))
+    key = np.uint64(radio_key(rng))
+    settings = (p_loss, sigma_pos, sigma_heading, max_nb, 1.0, 0.8, key, far)
+    weights = np.array([0.0, *np.geomspace(50.0, 1.0, hops + 1)])
+    forces = (0.7, 1.0, 0.05 / 0.7, 0.001 / 0.3)
+    return (s, ids, alpha, gone, ring, settings, box, weights, 0.9**2, forces), src
+
+
+def engine_receive(case, k, src, dst):
+    """The compiled stage 4 on ``case`` (as kernels.engine.run calls it)."""
+    s, ids, alpha, gone, ring, settings, box, weights, ra2, forces = case
+    ring = tuple(a.copy() for a in ring)
+    n = s.shape[1]
+    hops = ring[5].shape[1]
+    small = np.empty(4)  # (the kept messages' arrays are grown as needed)
+    csr = (np.zeros(n + 1, np.int64), np.empty(4, np.int64), small, small.copy(), small.copy(),
+           small.copy(), small.copy())  # fmt: skip
+    out = np.full((7, n), np.nan)
+    csr, _, delivered, lost, _ = kradio.radio_receive(
+        s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, kradio.radio_work(n),
+        (weights, ra2, forces, out),
+    )  # fmt: skip
+    codes = ring[5][dst][1:][:, ids].T.tolist()
+    if src == dst:  # (the kept messages, then the sums from them)
+        kradio.radio_sums(csr, alpha, gone, ring[5][src, hops - 1], weights, ra2, forces, out)
+    return csr, codes, out[:4].T, delivered, lost
+
+
+RECEIVE = {
+    "periodic": {"n": 160, "box": 6.0},
+    "periodic, noise": {"n": 160, "box": 6.0, "sigma_pos": 0.1, "sigma_heading": 0.2},
+    "periodic, failed and silent": {"n": 160, "box": 6.0, "failed": 0.2, "silent": 0.3},
+    "small periodic box (every sender, minimum image)": {"n": 40, "box": 2.5},
+    "small periodic box, noise": {"n": 40, "box": 4.0, "sigma_pos": 0.15},
+    "open plane": {"n": 160, "box": 0.0},
+    "open plane, noise": {"n": 160, "box": 0.0, "sigma_pos": 0.05, "max_nb": 3},
+    "lattice: equal distances": {"n": 160, "box": 6.0, "lattice": True, "max_nb": 4},
+    "lattice, open plane": {"n": 120, "box": 0.0, "lattice": True, "max_nb": 2},
+    "hops 3, every message": {"n": 160, "box": 6.0, "hops": 3, "p_loss": 0.0, "max_nb": 0},
+    "many neighbours": {"n": 400, "box": 4.0, "p_loss": 0.1, "max_nb": 40},
+}
+
+
+@pytest.mark.parametrize("case", list(RECEIVE))
+@pytest.mark.parametrize("delay", [0, 2])
+def test_receive_matches_the_oracle(case, delay):
+    """Kept messages (exactly), layer codes, counts (exactly) and sums (to 1e-12)."""
+    inputs, src = receive_case(11, **RECEIVE[case])
+    dst = src if delay == 0 else 0
+    k = 7
+    want = oracle_receive(inputs, k, src, dst)
+    want_kept, want_codes, want_sums, want_delivered, want_lost = want
+    csr, codes, sums, delivered, lost = engine_receive(inputs, k, src, dst)
+    assert (delivered, lost) == (want_delivered, want_lost)
+    assert want_delivered > 0 and (lost > 0 or inputs[5][0] == 0.0)
+    assert codes == want_codes
+    scale = 1.0 + np.abs(np.array(want_sums)).max()
+    assert np.abs(sums - np.array(want_sums)).max() <= TOL * scale
+    if delay == 0:  # the kept messages themselves, in (distance, sender) order
+        off, nj, ndx, ndy, nd2, nu, nv = csr
+        for p, heard in enumerate(want_kept):
+            at = slice(off[p], off[p + 1])
+            got = sorted(zip(nd2[at], nj[at], ndx[at], ndy[at], nu[at], nv[at], strict=True),
+                         key=lambda m: (m[0], m[1]))  # fmt: skip
+            assert [tuple(map(float, m)) for m in got] == [tuple(map(float, m)) for m in heard]
+
+
+def test_the_lattice_case_has_ties_and_messages_at_the_range():
+    """The lattice case exercises what it is for: equal distances beyond the K-th, d = R."""
+    inputs, src = receive_case(11, **RECEIVE["lattice: equal distances"])
+    s, _, _, _, ring = inputs[:5]
+    dx = _minimum_image(s[0][:, None] - ring[0][src][None], 6.0)
+    dy = _minimum_image(s[1][:, None] - ring[1][src][None], 6.0)
+    d2 = dx * dx + dy * dy
+    assert (d2 == 1.0).sum() > 100  # (exactly R = 1 away: in range)
+    kept = oracle_receive(inputs, 7, src, 0)[0]
+    ties = sum(len(h) == 4 and any(m[0] == h[-1][0] for m in h[:-1]) for h in kept)
+    assert ties > 10
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_nearest_is_the_full_sorts_first_k(seed):
+    """The nearest K of c messages by (distance, label): the sort's first K, in that order."""
+    rng = np.random.default_rng(seed)
+    c = int(rng.integers(2, 80 if seed % 4 else 300))  # (and the selection sort of many)
+    keep = int(rng.integers(1, c if seed % 8 else min(c, 5)))
+    levels = int(rng.integers(1, 2 * c))  # (few levels: many equal distances)
+    md2 = rng.integers(1, levels + 1, c) / levels
+    mj = rng.permutation(10 * c)[:c]
+    rank = np.full(c, -1)
+    kradio._nearest(mj, md2, c, keep, rank)
+    want = sorted(range(c), key=lambda e: (md2[e], mj[e]))[:keep]
+    assert list(rank[:keep]) == want

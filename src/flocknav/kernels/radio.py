@@ -83,16 +83,24 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     ``csr``: ``(off, nj, ndx, ndy, nd2, nu, nv)``, each receiver's kept
     messages (by sorted position; grown as needed); ``work``: scratch
     (:func:`radio_work`): the sender grid (the senders that broadcast, sorted
-    by cell: labels ``order``, sent positions ``bx, by``, cell starts
-    ``cstart``), and one receiver's candidates and messages.
+    by cell: labels ``order``, each label's place ``where`` (-1: none), sent
+    positions ``bx, by``, cell starts ``cstart``), the senders of the
+    current block of cells, and one receiver's candidates and messages.
 
     A receiver's candidates are the senders of the 3 x 3 block of cells
     around it, in the order of the cells (row by row) and, within a cell, of
-    the labels. A branch-free pass over each run of the block keeps those
-    within a hair more than the window (periodic images by the run's shift);
-    only these go through the exact test (by the minimum image), the hash,
-    the noise and the loss. Results do not depend on the first pass: it
-    keeps every candidate the exact test can accept, in the same order.
+    the labels. Receivers come sorted by the engine's cells (in the periodic
+    box the same grid when there is no sensing noise), so a block's senders
+    are copied once into one contiguous buffer, each at its image next to
+    the block (the runs' periodic shifts), and each receiver of the block
+    makes one branch-free pass over it: inside the box (no shift, no noise)
+    that pass is the exact test; across a periodic edge, or with sensing
+    noise, it keeps those within a hair more than the window, and only these
+    go through the exact test (by the minimum image), the hash and the
+    noise. Results do not depend on the first pass: it keeps every
+    candidate the exact test can accept, in the same order. The loss hashes
+    follow over the messages in range, then the nearest K
+    (:func:`_nearest`).
 
     ``flight``: ``(weights, ra2, forces, out)`` as for :func:`radio_sums`.
     With a delay (``src != dst``) the senders' codes are all known already:
@@ -108,7 +116,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     rx, ry, ru, rv, rok, rcode = ring
     p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = radio
     off, nj, ndx, ndy, nd2, nu, nv = csr
-    order, cstart, cell, bx, by, cand, mj, mdx, mdy, md2, rank, lossu, lo, hi, shx, shy = work
+    order, where, cstart, cell, bx, by, cbx, cby, cq, cand, mq, mj = work[:12]
+    mdx, mdy, md2, rank, lossu, lo, hi, shx, shy = work[12:]
     n = s.shape[1]
     px = s[X]
     py = s[Y]
@@ -158,10 +167,12 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     fill = cstart[ncell + 1 : 2 * ncell + 1]
     fill[:] = cstart[:ncell]
     for j in range(n):  # (labels in increasing order within a cell)
+        where[j] = -1
         if sending[j]:
             c = cell[j]
             t = fill[c]
             order[t] = j
+            where[j] = t
             bx[t] = sx[j]
             by[t] = sy[j]
             fill[c] = t + 1
@@ -181,7 +192,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     slack = reach * (1.0 + 1e-9) + 1e-9 * box
     total = 0
     last = -1
-    nr = 0
+    nb = 0
+    exact = False  # (whether the block's pass is the exact test)
     for p in range(n):
         if _is_gone(gone, p):  # a failed drone receives nothing
             off[p + 1] = total
@@ -197,107 +209,107 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
         xi = px[p]
         yi = py[p]
         hk = _chain(_chain(key, k), i)
+        me = where[i]
         if brute:
-            nr = 1
-            lo[0] = 0
-            hi[0] = cstart[1]
-            shx[0] = math.nan  # (every sender at its minimum image)
-            shy[0] = math.nan
+            nb = cstart[1]  # (every sender, each at its minimum image below)
         else:
             cc = cell_index(xi, yi, mx, my, h, x0, y0)
             if cc != last:  # (receivers come sorted by cell: mostly the last one's block)
                 nr = block_runs(cc, mx, my, box, cstart, lo, hi, shx, shy)
+                nb = 0
+                exact = not noisy_pos
+                for r in range(nr):
+                    ex = shx[r]
+                    ey = shy[r]
+                    if ex != 0.0 or ey != 0.0:
+                        exact = False
+                    for q in range(lo[r], hi[r]):
+                        cbx[nb] = bx[q] + ex
+                        cby[nb] = by[q] + ey
+                        cq[nb] = q
+                        nb += 1
                 last = cc
         c = 0
-        if not noisy_pos:
-            # The messages in range, in candidate order: a branch-free pass over
-            # each run of the block (its own image exact, see above), the minimum
-            # image taken only in the runs across the periodic edges.
-            for r in range(nr):
-                if shx[r] == 0.0 and shy[r] == 0.0:
-                    for q in range(lo[r], hi[r]):
-                        dx = xi - bx[q]
-                        dy = yi - by[q]
-                        d2 = dx * dx + dy * dy
-                        j = order[q]
-                        mj[c] = j
-                        mdx[c] = dx
-                        mdy[c] = dy
-                        md2[c] = d2
-                        c += 1 if (d2 > 0.0) & (d2 <= lim2) & (j != i) else 0
-                else:
-                    for q in range(lo[r], hi[r]):
-                        dx = minimum_image(xi - bx[q], box)
-                        dy = minimum_image(yi - by[q], box)
-                        d2 = dx * dx + dy * dy
-                        j = order[q]
-                        mj[c] = j
-                        mdx[c] = dx
-                        mdy[c] = dy
-                        md2[c] = d2
-                        c += 1 if (d2 > 0.0) & (d2 <= lim2) & (j != i) else 0
-        else:
-            # The candidates: the block's senders within a hair more than the
-            # window (by the runs' shifts), in order; then the exact test.
-            m = 0
-            for r in range(nr):
-                if brute:
-                    for q in range(lo[r], hi[r]):
-                        cand[m] = q
-                        m += 1
-                    continue
-                xs = xi - shx[r]
-                ys = yi - shy[r]
-                for q in range(lo[r], hi[r]):
-                    ex = xs - bx[q]
-                    ey = ys - by[q]
-                    cand[m] = q
-                    m += 1 if ex * ex + ey * ey <= loose2 else 0
-            for t in range(m):
-                q = cand[t]
-                xj = bx[q]
-                yj = by[q]
-                dx = minimum_image(xi - xj, box)
-                dy = minimum_image(yi - yj, box)
+        if exact:
+            # The messages in range, in candidate order, in one branch-free pass
+            # (every image its own: the minimum image's distance, exact).
+            for t in range(nb):
+                dx = xi - cbx[t]
+                dy = yi - cby[t]
                 d2 = dx * dx + dy * dy
-                if d2 > win2:
-                    continue  # (no noise can bring it within reach)
-                j = order[q]
-                if j == i:
-                    continue
-                hs = _chain(hk, j)
-                u1 = 1.0 - _uniform(_chain(hs, 1))  # (_gaussians(hs, 1), in two halves)
-                rho = math.sqrt(-2.0 * math.log(u1))
-                if math.sqrt(d2) - sigma_pos * rho * (1.0 + 1e-9) > slack:
-                    continue  # out of range whatever the angle: neither delivered nor lost
-                u2 = _uniform(_chain(hs, 2))
-                xj = xj + sigma_pos * (rho * math.cos(_TWO_PI * u2))
-                yj = yj + sigma_pos * (rho * math.sin(_TWO_PI * u2))
-                dx = minimum_image(xi - xj, box)
-                dy = minimum_image(yi - yj, box)
-                d2 = dx * dx + dy * dy
-                if not (d2 > 0.0 and d2 <= lim2):
-                    continue  # out of range: neither delivered nor lost
-                mj[c] = j
-                mdx[c] = dx
-                mdy[c] = dy
+                q = cq[t]
+                mq[c] = q
                 md2[c] = d2
-                c += 1
+                c += 1 if (d2 > 0.0) & (d2 <= lim2) & (q != me) else 0
+        else:
+            # The candidates: those within a hair more than the window (by the
+            # shifted images), in order; then the exact test.
+            m = 0
+            if brute:
+                for t in range(nb):
+                    cand[t] = t
+                m = nb
+            else:
+                for t in range(nb):
+                    ex = xi - cbx[t]
+                    ey = yi - cby[t]
+                    cand[m] = cq[t]
+                    m += 1 if ex * ex + ey * ey <= loose2 else 0
+            if not noisy_pos:
+                for t in range(m):
+                    q = cand[t]
+                    dx = minimum_image(xi - bx[q], box)
+                    dy = minimum_image(yi - by[q], box)
+                    d2 = dx * dx + dy * dy
+                    mq[c] = q
+                    md2[c] = d2
+                    c += 1 if (d2 > 0.0) & (d2 <= lim2) & (q != me) else 0
+            else:
+                for t in range(m):
+                    q = cand[t]
+                    xj = bx[q]
+                    yj = by[q]
+                    dx = minimum_image(xi - xj, box)
+                    dy = minimum_image(yi - yj, box)
+                    d2 = dx * dx + dy * dy
+                    if d2 > win2 or q == me:
+                        continue  # (no noise can bring it within reach)
+                    hs = _chain(hk, order[q])
+                    u1 = 1.0 - _uniform(_chain(hs, 1))  # (_gaussians(hs, 1), in two halves)
+                    rho = math.sqrt(-2.0 * math.log(u1))
+                    if math.sqrt(d2) - sigma_pos * rho * (1.0 + 1e-9) > slack:
+                        continue  # out of range whatever the angle: neither delivered nor lost
+                    u2 = _uniform(_chain(hs, 2))
+                    xj = xj + sigma_pos * (rho * math.cos(_TWO_PI * u2))
+                    yj = yj + sigma_pos * (rho * math.sin(_TWO_PI * u2))
+                    dx = minimum_image(xi - xj, box)
+                    dy = minimum_image(yi - yj, box)
+                    d2 = dx * dx + dy * dy
+                    if not (d2 > 0.0 and d2 <= lim2):
+                        continue  # out of range: neither delivered nor lost
+                    mq[c] = q
+                    mdx[c] = dx
+                    mdy[c] = dy
+                    md2[c] = d2
+                    c += 1
+        for e in range(c):
+            mj[e] = order[mq[e]]
         if p_loss > 0.0:  # each in-range message lost with probability p_loss
             for e in range(c):
                 lossu[e] = _uniform(_chain(_chain(hk, mj[e]), 0))
             kept = 0
             for e in range(c):
+                mq[kept] = mq[e]
                 mj[kept] = mj[e]
-                mdx[kept] = mdx[e]
-                mdy[kept] = mdy[e]
                 md2[kept] = md2[e]
+                if noisy_pos:
+                    mdx[kept] = mdx[e]
+                    mdy[kept] = mdy[e]
                 kept += 0 if lossu[e] < p_loss else 1
             lost += c - kept
             c = kept
         delivered += c
-        # 3. The kept messages: all, or the nearest K (by distance, then label) in
-        # that order.
+        # 3. The kept messages: all, or the nearest K (by distance, then label).
         keep = c
         if max_nb > 0 and c > max_nb:
             keep = max_nb
@@ -331,9 +343,16 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                     sa += w * hv
                 d = math.sqrt(d2)
                 if d <= r_att:
+                    if noisy_pos:
+                        dx = mdx[e]
+                        dy = mdy[e]
+                    else:  # (in range: the minimum image is the pass's own difference)
+                        q = mq[e]
+                        dx = minimum_image(xi - bx[q], box)
+                        dy = minimum_image(yi - by[q], box)
                     f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
-                    fx += f * mdx[e]
-                    fy += f * mdy[e]
+                    fx += f * dx
+                    fy += f * dy
             for rnd in range(1, hops):
                 rcode[dst, rnd, i] = 1 if led else min(far, best_code[rnd] + 1)
             out[SA, p] = sa
@@ -357,10 +376,17 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
             if sigma_heading > 0.0:
                 z3, _ = _gaussians(_chain(hk, j), 3)
                 hu, hv = turn(hu, hv, sigma_heading * z3)
+            if noisy_pos:
+                dx = mdx[e]
+                dy = mdy[e]
+            else:
+                q = mq[e]
+                dx = minimum_image(xi - bx[q], box)
+                dy = minimum_image(yi - by[q], box)
             w = total + t
             nj[w] = j
-            ndx[w] = mdx[e]
-            ndy[w] = mdy[e]
+            ndx[w] = dx
+            ndy[w] = dy
             nd2[w] = md2[e]
             nu[w] = hu
             nv[w] = hv
@@ -379,7 +405,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                 if nd2[e] <= r2:
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
-    work = (order, cstart, cell, bx, by, cand, mj, mdx, mdy, md2, rank, lossu, lo, hi, shx, shy)
+    work = (order, where, cstart, cell, bx, by, cbx, cby, cq, cand, mq, mj,
+            mdx, mdy, md2, rank, lossu, lo, hi, shx, shy)  # fmt: skip
     return (off, nj, ndx, ndy, nd2, nu, nv), work, delivered, lost, n_alpha
 
 
@@ -400,42 +427,58 @@ def _range_limit(reach):
 @njit(cache=True, nogil=True)
 def radio_work(n):
     """The scratch space of :func:`radio_receive` for ``n`` drones."""
-    return (np.empty(n, np.int64), np.empty(2, np.int64), np.empty(n, np.int64),
-            np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64),
-            np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n),
-            np.empty(9, np.int64), np.empty(9, np.int64), np.empty(9), np.empty(9))  # fmt: skip
+    return (np.empty(n, np.int64), np.empty(n, np.int64), np.empty(2, np.int64),
+            np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+            np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64),
+            np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n),
+            np.empty(n, np.int64), np.empty(n), np.empty(9, np.int64),
+            np.empty(9, np.int64), np.empty(9), np.empty(9))  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
 def _nearest(mj, md2, c, keep, rank):
     """The ``keep`` smallest of messages ``0 .. c - 1`` by ``(md2, mj)``, in that order.
 
-    Writes their indices into ``rank[:keep]``. Labels are distinct, so the
-    order is total and the result is the selection sort's. Few messages
-    (the common case): each one's rank counted; many: a selection sort of
-    the indices.
+    Writes their indices into ``rank[:keep]`` (``keep < c``; ``rank[keep]``
+    gets the rest). Each message's rank is counted, by distance alone and
+    branch-free (branch mispredictions, not comparisons, are what a
+    selection of 7 of about 15 costs); when two distances are equal (the
+    ranks then do not add up to 0 + 1 + ... + (c - 1)) they are counted
+    again with the labels as tie-break. Many messages and few kept (c > 64
+    and c > 8 keep: a dense clump): a selection sort of the indices instead,
+    O(keep c) rather than O(c^2). Labels are distinct, so the order is total
+    and the result is the full sort's first ``keep``.
     """
-    if c <= 32:
+    if c > 64 and c > 8 * keep:
         for e in range(c):
-            de = md2[e]
-            je = mj[e]
-            below = 0
-            for f in range(c):
-                df = md2[f]
-                below += 1 if (df < de) | ((df == de) & (mj[f] < je)) else 0
-            if below < keep:
-                rank[below] = e
+            rank[e] = e
+        for t in range(keep):
+            best = t
+            for e in range(t + 1, c):
+                a = rank[e]
+                b = rank[best]
+                if md2[a] < md2[b] or (md2[a] == md2[b] and mj[a] < mj[b]):
+                    best = e
+            rank[t], rank[best] = rank[best], rank[t]
+        return
+    total = 0
+    for e in range(c):
+        de = md2[e]
+        below = 0
+        for f in range(c):
+            below += 1 if md2[f] < de else 0
+        total += below
+        rank[min(below, keep)] = e
+    if total == c * (c - 1) // 2:
         return
     for e in range(c):
-        rank[e] = e
-    for t in range(keep):
-        best = t
-        for e in range(t + 1, c):
-            a = rank[e]
-            b = rank[best]
-            if md2[a] < md2[b] or (md2[a] == md2[b] and mj[a] < mj[b]):
-                best = e
-        rank[t], rank[best] = rank[best], rank[t]
+        de = md2[e]
+        je = mj[e]
+        below = 0
+        for f in range(c):
+            df = md2[f]
+            below += 1 if (df < de) | ((df == de) & (mj[f] < je)) else 0
+        rank[min(below, keep)] = e
 
 
 @njit(cache=True, nogil=True)
