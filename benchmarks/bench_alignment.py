@@ -13,11 +13,13 @@ update, one thread. For each N it prints, in million agent-steps per second:
 * cKDTree: scipy's periodic k-d tree neighbour search plus ``np.bincount``
   weighted sums,
 
-then the paper's Table 1 workload (100 trials of N = 201) on 1 and 2 worker
-threads, and numba's first-call compile time (cold and warm cache).
+then the paper's Table 1 workload (400 trials of N = 201) on 1 and 2 worker
+threads (5 paired runs, the median speed-up), and numba's first-call compile
+time (cold and warm cache).
 
-Run ``python benchmarks/bench_alignment.py`` (about 3-5 minutes on 2 cores),
-``--quick`` for a short run, ``--sizes 201,501`` to pick sizes.
+Run ``python benchmarks/bench_alignment.py`` (about 4-6 minutes on 2 cores),
+``--quick`` for a short run, ``--sizes 201,501`` to pick sizes,
+``--workload-only`` for the Table 1 workload alone (~40 s).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
+import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -68,7 +71,7 @@ WINDOW_AGENT_STEPS = 20_000_000  # window length for N >= LARGE_N: this / N step
 
 TARGET_RATE = 7.0  # M agent-steps/s per core, every N >= 201
 TARGET_SCALING = 2.0  # per-agent-step cost at 1e6 within 2x of 5,000
-TARGET_SPEEDUP = 1.8  # 2 workers vs 1
+TARGET_SPEEDUP = 1.85  # 2 workers vs 1, median of the paired runs
 
 COMPILE_SNIPPET = (
     "import time; t=time.perf_counter(); import flocknav; "
@@ -496,45 +499,56 @@ def size_table(sizes: list[int], repeats: int, target_s: float, kd_method: str) 
 # --------------------------------------------------------------------------- workload, compile
 
 
-def workload(trials: int, repeats: int) -> list[str]:
-    """Table 1 workload (WVEM, N = 201, L = 7) on 1 and 2 worker threads, best of repeats."""
+def workload(trials: int, pairs: int) -> list[str]:
+    """Table 1 workload (WVEM, N = 201, L = 7) on 1 and 2 worker threads, paired runs.
+
+    Each pair runs 1 then 2 workers (2 then 1 in odd pairs, so that neither
+    always goes first) and gives one speed-up; the verdict is on the median.
+    """
     params = flocknav.AlignmentParams.for_model("wvem", agents=201, box=7.0)
-    flocknav.run_trials(params, trials=2, seed=0, workers=2)  # warm-up
-    results: dict[int, flocknav.Trials] = {}
-    cores: dict[int, float] = {}  # CPU time / wall time of the best run
-    for _ in range(repeats):  # alternate, so that a burst of load hits both alike
-        for w in (1, 2):
-            cpu = time.process_time()
-            r = flocknav.run_trials(params, trials=trials, seed=0, workers=w)
-            cpu = time.process_time() - cpu
-            if w not in results or r.seconds < results[w].seconds:
-                results[w] = r
-                cores[w] = cpu / r.seconds
-    rate = {w: trials / r.seconds for w, r in results.items()}
-    same = np.array_equal(results[1].k_con, results[2].k_con, equal_nan=True)
-    speedup = rate[2] / rate[1]
-    k = results[1].k_con
+    flocknav.run_trials(params, trials=4, seed=0, workers=2)  # warm-up
+    seconds: dict[int, list[float]] = {1: [], 2: []}
+    cores: dict[int, list[float]] = {1: [], 2: []}  # CPU time / wall time
+    speedups: list[float] = []
+    k_con: list[np.ndarray] = []
     lines = [
         "",
         f"Table 1 workload: run_trials(wvem, N = 201, L = 7), {trials} trials, seed 0,"
-        f" best of {repeats}",
-        f"  mean k_con {np.nanmean(k):.1f} steps, converged {np.isfinite(k).mean():.0%},"
-        f" load average now {load_average()}",
+        f" {pairs} paired runs of 1 and 2 workers",
     ]
-    for w in (1, 2):
+    for p in range(pairs):
+        load = load_average()
+        for w in (1, 2) if p % 2 == 0 else (2, 1):
+            cpu = time.process_time()
+            r = flocknav.run_trials(params, trials=trials, seed=0, workers=w)
+            cpu = time.process_time() - cpu
+            seconds[w].append(r.seconds)
+            cores[w].append(cpu / r.seconds)
+            k_con.append(r.k_con)
+        speedups.append(seconds[1][-1] / seconds[2][-1])
         lines.append(
-            f"  workers = {w}: {rate[w]:8.1f} trials/s ({results[w].seconds:.2f} s,"
-            f" {cores[w]:.2f} cores busy)"
+            f"  pair {p + 1}: 1 worker {seconds[1][-1]:.2f} s ({cores[1][-1]:.2f} cores busy),"
+            f" 2 workers {seconds[2][-1]:.2f} s ({cores[2][-1]:.2f} cores busy):"
+            f" {speedups[-1]:.2f}x; load average before {load}"
         )
+    same = all(np.array_equal(k_con[0], k, equal_nan=True) for k in k_con)
+    speedup = statistics.median(speedups)
+    k = k_con[0]
+    lines.append(
+        f"  mean k_con {np.nanmean(k):.1f} steps, converged {np.isfinite(k).mean():.0%};"
+        f" median 1 worker {trials / statistics.median(seconds[1]):.1f} trials/s,"
+        f" 2 workers {trials / statistics.median(seconds[2]):.1f} trials/s"
+    )
     verdict = "ok" if speedup >= TARGET_SPEEDUP else "MISS"
     lines.append(
-        f"  speed-up 2 vs 1 workers: {speedup:.2f}x (target >= {TARGET_SPEEDUP:g}x)  {verdict}"
+        f"  speed-up 2 vs 1 workers: median {speedup:.2f}x (range {min(speedups):.2f}-"
+        f"{max(speedups):.2f}; target >= {TARGET_SPEEDUP:g}x)  {verdict}"
     )
-    lines.append(f"  identical k_con arrays for 1 and 2 workers: {'yes' if same else 'NO'}")
-    if cores[2] < 1.5:
+    lines.append(f"  identical k_con arrays in every run: {'yes' if same else 'NO'}")
+    if min(cores[2]) < 1.7:
         lines.append(
-            "  (2 workers kept under 1.5 cores busy: other jobs share the CPUs, and with"
-            " sched_autogroup each session gets an equal share)"
+            "  (a 2-worker run kept under 1.7 cores busy: other jobs share the CPUs, and with"
+            " sched_autogroup each session gets an equal share; see the load averages)"
         )
     return lines
 
@@ -573,7 +587,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="N up to 5,000 only, fewer repeats, 20 trials for the workload",
+        help="N up to 5,000 only, fewer repeats, 40 trials and 3 pairs for the workload",
     )
     parser.add_argument(
         "--sizes",
@@ -585,31 +599,48 @@ def main(argv: list[str] | None = None) -> int:
         "--repeats", type=int, default=None, help="best of this many (default 3, quick 2)"
     )
     parser.add_argument(
-        "--trials", type=int, default=None, help="workload trials (default 100, quick 20)"
+        "--trials", type=int, default=None, help="workload trials (default 400, quick 40)"
+    )
+    parser.add_argument(
+        "--pairs",
+        type=int,
+        default=None,
+        help="workload: paired runs of 1 and 2 workers (default 5, quick 3)",
+    )
+    parser.add_argument(
+        "--workload-only",
+        action="store_true",
+        help="only the Table 1 workload (no size table, no compile times)",
     )
     args = parser.parse_args(argv)
+    for name in ("repeats", "trials", "pairs"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            parser.error(f"--{name}: got {getattr(args, name)}, must be an integer >= 1")
 
     sizes = args.sizes or [n for n in DEFAULT_SIZES if not args.quick or n <= QUICK_MAX_N]
     repeats = args.repeats or (2 if args.quick else 3)
-    trials = args.trials or (20 if args.quick else 100)
+    trials = args.trials or (40 if args.quick else 400)
+    pairs = args.pairs or (3 if args.quick else 5)
     target_s = 0.5 if args.quick else 1.0
 
     begin = time.perf_counter()
     print(header())
-    print("\nWarming up (loading or compiling the kernel) ...", flush=True)
-    t = time.perf_counter()
-    kernel_run(paper_flock(201), 1)
-    print(f"  first kernel call: {time.perf_counter() - t:.2f} s")
+    if not args.workload_only:
+        print("\nWarming up (loading or compiling the kernel) ...", flush=True)
+        t = time.perf_counter()
+        kernel_run(paper_flock(201), 1)
+        print(f"  first kernel call: {time.perf_counter() - t:.2f} s")
 
-    kd_method, kd_times = pick_kdtree_method(paper_flock(5_000))
-    print("  cKDTree one step at N = 5,000: " + ", ".join(
-        f"{m} {s * 1e3:.1f} ms" for m, s in kd_times.items()))  # fmt: skip
-    print()
-    print("\n".join(agreement(201, kd_method)))
-    print("\nMeasuring ...")
-    print("\n".join(size_table(sizes, repeats, target_s, kd_method)))
-    print("\n".join(workload(trials, repeats)))
-    print("\n".join(compile_times()))
+        kd_method, kd_times = pick_kdtree_method(paper_flock(5_000))
+        print("  cKDTree one step at N = 5,000: " + ", ".join(
+            f"{m} {s * 1e3:.1f} ms" for m, s in kd_times.items()))  # fmt: skip
+        print()
+        print("\n".join(agreement(201, kd_method)))
+        print("\nMeasuring ...")
+        print("\n".join(size_table(sizes, repeats, target_s, kd_method)))
+    print("\n".join(workload(trials, pairs)), flush=True)
+    if not args.workload_only:
+        print("\n".join(compile_times()))
     print(f"\nTotal benchmark time {time.perf_counter() - begin:.0f} s")
     return 0
 

@@ -15,11 +15,14 @@ order in which trials finish.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
+import queue
+import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -36,6 +39,7 @@ from flocknav.state import (
     initial_state_3d,
     paper_initial_state,
     polarisation_3d,
+    wrap_angle,
 )
 
 if TYPE_CHECKING:
@@ -148,7 +152,9 @@ def map_trials(
     core (:func:`flocknav.resources.cap_workers`).
 
     The compiled kernels release the GIL, so threads run trials truly in
-    parallel. ``progress(done)`` is called after each finished trial.
+    parallel. ``progress(done)`` is called, in the calling thread, after each
+    finished trial. If ``one`` raises, no new trial starts, the running ones
+    finish, and the first error is raised here.
     """
     check_int("trials", trials, minimum=1)
     if workers is not None:
@@ -161,22 +167,40 @@ def map_trials(
             if progress:
                 progress(i + 1)
         return results
-    # At most a few trials per worker are submitted ahead, so that a batch of
-    # millions of trials does not hold millions of futures.
-    ahead = 4 * workers
+    # Each worker claims the next trial itself, so that no future is made per
+    # trial and the calling thread, which would take the GIL and a core from
+    # the workers, wakes only to report progress (never without a callback).
+    claim = itertools.count().__next__  # (atomic: one C call under the GIL)
+    stop = threading.Event()
+    finished: queue.SimpleQueue[bool] | None = queue.SimpleQueue() if progress else None
+
+    def work() -> None:
+        ok = False
+        try:
+            while not stop.is_set() and (i := claim()) < trials:
+                results[i] = one(i)
+                if finished is not None:
+                    finished.put(True)
+            ok = True
+        finally:
+            if not ok:
+                stop.set()
+                if finished is not None:
+                    finished.put(False)  # wakes the caller: no more trials come
+
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures: dict[Future[Any], int] = {}
-        submitted = done = 0
-        while done < trials:
-            while submitted < trials and len(futures) < ahead:
-                futures[pool.submit(one, submitted)] = submitted
-                submitted += 1
-            finished, _ = wait(futures, return_when=FIRST_COMPLETED)
-            for future in finished:
-                results[futures.pop(future)] = future.result()
-                done += 1
-                if progress:
+        futures = [pool.submit(work) for _ in range(workers)]
+        try:
+            if progress and finished is not None:
+                for done in range(1, trials + 1):
+                    if not finished.get():
+                        break
                     progress(done)
+            for future in futures:
+                future.result()
+        except BaseException:
+            stop.set()  # (an error, or Ctrl-C: let the running trials end, start none)
+            raise
     return results
 
 
@@ -257,6 +281,65 @@ def check_state(params: AlignmentParams, state: State | State3) -> None:
         )
 
 
+class _Engine2D:
+    """What every 2D alignment trial of ``(params, run)`` passes the engine alike, built once.
+
+    The records that no trial writes (the model, no path, no obstacles, the
+    control, the flight measures switched off) are shared by the trials of
+    a batch, also by trials running at the same time; :meth:`run` gives each
+    trial its own outputs.
+    """
+
+    def __init__(self, params: AlignmentParams, run: RunParams, *, phi_only: bool = False) -> None:
+        from flocknav.kernels import engine
+
+        n = self.n = params.agents
+        self.hops = params.hops
+        self.max_steps = run.max_steps
+        self.every = run.record_every
+        self.series = run.max_steps + 1 if run.record_series else 0
+        self.phi_only = phi_only
+        update = engine.SEQUENTIAL if params.update == "sequential" else engine.SYNCHRONOUS
+        self.model = (
+            engine.VICSEK, update, params.space.kernel, params.radius, params.speed,
+            params.noise, np.array(layer_weights(*params.weights)), np.zeros(7), False,
+            engine.NOISE_MODELS[params.noise_model], params.include_self,
+        )  # fmt: skip
+        self.path = engine.no_path()
+        self.obstacles = engine.no_obstacles()
+        self.control = run.control(params.reference if params.informed > 0 else math.nan)
+        self.flight = engine.no_flight_measures()
+        self.no_flags = np.zeros((0, n), np.int8)
+        self.kernel = engine.run
+
+    def run(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        theta: np.ndarray,
+        alpha: np.ndarray,
+        demanded: np.ndarray,
+        rng: np.random.Generator,
+    ) -> tuple[Any, ...]:
+        """Run one trial from ``(x, y, theta)``, which end as the final state.
+
+        ``alpha`` and ``demanded`` are only read. Returns ``(last, k_con,
+        deg, phi, counts, snaps)`` (see :func:`advance`).
+        """
+        length = 0 if self.phi_only else self.series
+        deg = np.zeros(length)
+        phi = np.zeros(self.max_steps + 1 if self.phi_only else length)
+        counts = np.zeros((length, self.hops + 1), np.int64)
+        snaps = Recording.buffers(self.max_steps, self.every, self.n)
+        target = np.zeros(self.n, np.int64)  # (written by waypoints only: there are none)
+        last, k_con = self.kernel(
+            (x, y, theta, alpha, demanded, target, target.copy()), self.model, self.path,
+            self.obstacles, self.control, rng, (deg, phi, counts, *self.flight),
+            (*snaps[:4], self.no_flags),
+        )  # fmt: skip
+        return int(last), int(k_con), deg, phi, counts, snaps
+
+
 def advance(
     params: AlignmentParams,
     run: RunParams,
@@ -277,37 +360,15 @@ def advance(
     """
     if params.dim == 3:
         return _advance3(params, run, state, rng, phi_only=phi_only)
-    from flocknav.kernels import engine
-
     assert isinstance(state, State)
-
-    n = params.agents
     x = state.positions[:, 0].copy()
     y = state.positions[:, 1].copy()
     theta = state.headings.copy()
-    length = run.max_steps + 1 if run.record_series else 0
-    deg = np.zeros(0 if phi_only else length)
-    phi = np.zeros(run.max_steps + 1 if phi_only else length)
-    counts = np.zeros((0 if phi_only else length, params.hops + 1), np.int64)
-    snaps = Recording.buffers(run.max_steps, run.record_every, n)
-    reference = params.reference if params.informed > 0 else math.nan
-    weights = np.array(layer_weights(*params.weights))
-    zeros = np.zeros(n, np.int64)
-    update = engine.SEQUENTIAL if params.update == "sequential" else engine.SYNCHRONOUS
-    last, k_con = engine.run(
-        (x, y, theta, state.alpha.copy(), state.demanded.copy(), zeros, zeros.copy()),
-        (engine.VICSEK, update, params.space.kernel, params.radius, params.speed,
-         params.noise, weights, np.zeros(7), False, engine.NOISE_MODELS[params.noise_model],
-         params.include_self),
-        engine.no_path(),
-        engine.no_obstacles(),
-        run.control(reference),
-        rng,
-        (deg, phi, counts, *engine.no_flight_measures()),
-        (*snaps[:4], np.zeros((0, n), np.int8)),
-    )  # fmt: skip
-    final = State(np.column_stack([x, y]), theta, state.alpha.copy(), state.demanded.copy())
-    return final, int(last), int(k_con), deg, phi, counts, snaps
+    alpha = state.alpha.copy()
+    demanded = state.demanded.copy()
+    out = _Engine2D(params, run, phi_only=phi_only).run(x, y, theta, alpha, demanded, rng)
+    final = State(np.column_stack([x, y]), theta, alpha, demanded)
+    return final, *out
 
 
 def _advance3(
@@ -398,6 +459,24 @@ def run_trial(
     else:
         check_state(params, state)
     final, last, k_con, deg, phi, counts, snaps = advance(params, run, state, rng)
+    return _trial_result(
+        params, run, seed, trial, final, (last, k_con, deg, phi, counts, snaps),
+        _outcome(params, final),
+    )  # fmt: skip
+
+
+def _trial_result(
+    params: AlignmentParams,
+    run: RunParams,
+    seed: int,
+    trial: int,
+    final: State | State3,
+    out: tuple[Any, ...],
+    outcome: tuple[float, float, float],
+) -> TrialResult:
+    """The :class:`TrialResult` of the engine's ``out`` ``(last, k_con, deg, phi,
+    counts, snaps)`` and the ``outcome`` (:func:`_outcome`)."""
+    last, k_con, deg, phi, counts, snaps = out
     every = run.record_every
     series = None
     if run.record_series:
@@ -409,7 +488,7 @@ def run_trial(
         )
     else:
         recording = Recording.from_buffers(snaps, every, last, flags=False)
-    consistency, reference_consistency, phi_last = _outcome(params, final)
+    consistency, reference_consistency, phi_last = outcome
     return TrialResult(
         trial=trial,
         seed=seed,
@@ -423,6 +502,106 @@ def run_trial(
         series=series,
         recording=recording,
     )
+
+
+class _PaperTrials:
+    """The 2D trials of a batch from the paper's start: :func:`run_trial` for
+    each, with what is the same for every trial prepared once.
+
+    ``batch(i)`` runs trial ``i`` (on any thread) and gives its raw outcome
+    ``(x, y, theta, out)``, ``out`` as :meth:`_Engine2D.run` gives it;
+    :meth:`results` makes the :class:`TrialResult` s, with the order
+    parameters of many trials computed at once. Results are bit-identical to
+    :func:`run_trial`'s (``tests/test_trials_batch.py``).
+    """
+
+    BLOCK = 256  # trials whose order parameters are computed together
+
+    def __init__(self, params: AlignmentParams, run: RunParams, seed: int) -> None:
+        self.params, self.run, self.seed = params, run, seed
+        self.engine = _Engine2D(params, run)
+        n, m = params.agents, params.informed
+        # paper_initial_state: the informed drones are 0 .. m - 1, at (0, 0),
+        # with the reference heading.
+        self.start_heading = wrap_angle(np.array(params.reference))
+        self.alpha = np.zeros(n, dtype=bool)
+        self.alpha[:m] = True
+        self.demanded = np.where(self.alpha, self.start_heading, 0.0)
+        # The final states share one read-only copy (the kernel only reads its own).
+        self.final_alpha = self.alpha.copy()
+        self.final_demanded = self.demanded.copy()
+
+    def __call__(self, trial: int) -> tuple[Any, ...]:
+        """Trial ``trial``: ``paper_initial_state`` and :func:`advance`, without
+        the checks that the batch did once."""
+        params = self.params
+        n, box, m = params.agents, params.box, params.informed
+        stream = np.random.SeedSequence(self.seed, spawn_key=(trial,))  # trial_seed
+        rng = np.random.Generator(np.random.PCG64(stream))  # default_rng
+        x = rng.uniform(0.0, box, n)
+        y = rng.uniform(0.0, box, n)
+        if params.boundary == "periodic":
+            x[x >= box] = 0.0
+            y[y >= box] = 0.0
+        theta = wrap_angle(rng.uniform(0.0, 2 * math.pi, n))
+        x[:m] = 0.0
+        y[:m] = 0.0
+        theta[:m] = self.start_heading
+        return x, y, theta, self.engine.run(x, y, theta, self.alpha, self.demanded, rng)
+
+    def results(self, raw: list[Any]) -> list[TrialResult]:
+        """The trials' results from their raw outcomes (``raw[i]``: trial ``i``).
+
+        ``raw`` is emptied on the way, so that each trial's x and y go as its
+        positions are made.
+        """
+        results: list[TrialResult] = []
+        for begin in range(0, len(raw), self.BLOCK):
+            block = raw[begin : begin + self.BLOCK]
+            raw[begin : begin + self.BLOCK] = [None] * len(block)
+            outcomes = _outcomes(self.params, np.stack([r[2] for r in block]))
+            for j in range(len(block)):
+                x, y, theta, out = block[j]
+                block[j] = None
+                final = State(np.column_stack([x, y]), theta, self.final_alpha,
+                              self.final_demanded)  # fmt: skip
+                trial = begin + j
+                results.append(
+                    _trial_result(self.params, self.run, self.seed, trial, final, out, outcomes[j])
+                )
+        return results
+
+
+def _outcomes(params: AlignmentParams, theta: np.ndarray) -> list[tuple[float, float, float]]:
+    """:func:`_outcome` of many 2D final states from the paper's start at once.
+
+    ``theta``: float64 (T, N), the final headings, one trial a row; the alpha
+    drones are the first ``params.informed``. The sums run along C-contiguous
+    rows, so numpy sums each row exactly as it sums that trial's 1D array in
+    :func:`~flocknav.metrics.consistency_degree` and
+    :func:`~flocknav.metrics.polarisation`: the values are bit-identical.
+    """
+    theta = np.ascontiguousarray(theta, dtype=float)
+    trials, n = theta.shape
+    m = params.informed
+    cos_sum = np.cos(theta).sum(axis=1).tolist()
+    sin_sum = np.sin(theta).sum(axis=1).tolist()
+    free = np.ascontiguousarray(theta[:, m:])
+
+    def deg(reference: float | np.ndarray) -> list[float]:
+        if m == n:  # no non-alpha drone
+            return [1.0] * trials
+        dev = np.ascontiguousarray(np.abs(wrap_angle(free - reference))).sum(axis=1)
+        return [(math.pi - d / (n - m)) / math.pi for d in dev.tolist()]
+
+    against_reference = deg(params.reference)
+    if m == 0:  # VEM: against the circular mean heading
+        mean = np.array([math.atan2(s, c) for s, c in zip(sin_sum, cos_sum, strict=True)])
+        own = deg(mean[:, None])
+    else:
+        own = against_reference
+    phi = [math.hypot(c, s) / n for c, s in zip(cos_sum, sin_sum, strict=True)]
+    return list(zip(own, against_reference, phi, strict=True))
 
 
 def summarise(k_con: Sequence[int | None]) -> dict[str, Any]:
@@ -524,7 +703,11 @@ def run_trials(
     """Run ``trials`` independent trials on ``workers`` threads (default: all cores).
 
     Each trial has its own stream, so the results are bit-identical whatever
-    ``workers`` is (see :func:`map_trials`).
+    ``workers`` is (see :func:`map_trials`), and trial ``i`` is
+    ``run_trial(params, run, seed=seed, trial=i)`` bit for bit. In 2D the
+    batch does once what is the same for every trial (the checks, the
+    engine's records) and computes the final order parameters of many trials
+    at once, after they have run.
     """
     check_int("trials", trials, minimum=1)
     check_int("seed", seed, minimum=0)
@@ -532,8 +715,10 @@ def run_trials(
     check_trials_memory(params, run, trials, workers)
     begin = time.perf_counter()
 
-    def one(i: int) -> TrialResult:
-        return run_trial(params, run, seed=seed, trial=i)
-
-    results = map_trials(one, trials, workers, progress)
+    if params.dim == 3:
+        results = map_trials(lambda i: run_trial(params, run, seed=seed, trial=i), trials,
+                             workers, progress)  # fmt: skip
+    else:
+        batch = _PaperTrials(params, run, seed)
+        results = batch.results(map_trials(batch, trials, workers, progress))
     return Trials(params, run, seed, tuple(results), time.perf_counter() - begin)
