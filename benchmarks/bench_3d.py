@@ -7,9 +7,13 @@
   cube (3D) and box (2D), eta = 0.1, for exactly the steps asked.
 
 Each row is the median of ``--repeats`` timed runs (after one warm-up run
-that compiles), in million agent-steps per second, with the 3D / 2D rate
-ratio and the issue's targets (3D alignment >= 4 M, 3D flights >= 3 M).
-``python benchmarks/bench_3d.py`` (~2 min on 2 cores; ``--quick``: ~30 s).
+that compiles), in million agent-steps per second: by the wall clock (2D, 3D,
+their ratio) and by the CPU time of the thread that ran it (3D cpu: the
+rate per core however busy the machine is; on a shared machine the wall-clock
+rate falls with the load, the CPU rate much less). The issue's targets (3D
+alignment >= 4 M, 3D flights >= 3 M per core) are judged on both. The load
+average is printed before and after. ``python benchmarks/bench_3d.py`` (1-2 min
+on 2 cores; ``--quick``: under a minute).
 """
 
 from __future__ import annotations
@@ -56,15 +60,18 @@ def _flight(n: int, dim: int, steps: int) -> Callable[[int], Any]:
 
 
 def _rate(make: Callable[[int, int, int], Callable[[int], Any]], n: int, dim: int, steps: int,
-          repeats: int) -> float:  # fmt: skip
+          repeats: int) -> tuple[float, float]:  # fmt: skip
+    """The wall-clock and CPU-time rates (M agent-steps/s), medians of ``repeats`` runs."""
     run = make(n, dim, steps)
     run(0)  # compile and warm up
-    times = []
+    wall = []
+    cpu = []
     for k in range(repeats):
-        begin = time.perf_counter()
+        begin, begin_cpu = time.perf_counter(), time.thread_time()
         run(k + 1)
-        times.append(time.perf_counter() - begin)
-    return n * steps / statistics.median(times) / 1e6
+        wall.append(time.perf_counter() - begin)
+        cpu.append(time.thread_time() - begin_cpu)
+    return n * steps / statistics.median(wall) / 1e6, n * steps / statistics.median(cpu) / 1e6
 
 
 def main() -> None:
@@ -76,15 +83,19 @@ def main() -> None:
     rows = [("alignment", _align, 5_000, 200), ("flight", _flight, 5_000, 200)]
     if not args.quick:
         rows.insert(1, ("alignment", _align, 100_000, 20))
-    print(f"{'what':10s} {'N':>8s} {'2D':>7s} {'3D':>7s} {'3D/2D':>6s}  target (3D)")
+        rows.append(("flight", _flight, 100_000, 20))
+    print(f"load average {os.getloadavg()[0]:.2f} (2 cores: above ~1 other work competes)")
+    print(f"{'what':10s} {'N':>8s} {'2D':>7s} {'3D':>7s} {'3D/2D':>6s} {'3D cpu':>7s}  target (3D)")
     for what, make, n, steps in rows:
-        two = _rate(make, n, 2, steps, repeats)
-        three = _rate(make, n, 3, steps, repeats)
+        two, _ = _rate(make, n, 2, steps, repeats)
+        three, three_cpu = _rate(make, n, 3, steps, repeats)
         target = TARGETS[what]
-        verdict = "met" if three >= target else "MISSED"
-        print(f"{what:10s} {n:8d} {two:7.2f} {three:7.2f} {three / two:6.2f}  >= {target:g} M: "
-              f"{verdict}")  # fmt: skip
-    print(f"(M agent-steps/s per core, median of {repeats}; the machine is shared: +-20 %)")
+        verdict = "met" if min(three, three_cpu) >= target else (
+            "met per CPU second" if three_cpu >= target else "MISSED")  # fmt: skip
+        print(f"{what:10s} {n:8d} {two:7.2f} {three:7.2f} {three / two:6.2f} {three_cpu:7.2f}  "
+              f">= {target:g} M: {verdict}")  # fmt: skip
+    print(f"(M agent-steps/s per core, median of {repeats}; 2D, 3D: wall clock, 3D cpu: the "
+          f"thread's CPU time; load average {os.getloadavg()[0]:.2f})")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -164,7 +164,7 @@ def test_flight_commands_print_their_figures():
         (["navigate", "--c-att", "-1"], "c_att: got -1.0"),
         (["navigate", "--width", "0"], "width: got 0.0"),
         (["navigate", "--trials", "0"], "trials: got 0"),
-        (["avoid", "--wall", "1"], "start_region: (0.0, 0.0, 1.917, 1.917) overlaps"),
+        (["avoid", "--wall", "1"], "wall: got 1.0, must be at x >= 1.917: the flock starts"),
         (["avoid", "--detection", "0"], "detection: got 0.0"),
         (["avoid", "--v-max", "nan"], "v_max: got nan"),
         (["avoid", "--out", "x.json"], "out: got 'x.json'"),

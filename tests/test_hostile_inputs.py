@@ -6,11 +6,15 @@ traceback or a blocked read); the tests replay them exactly.
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 import os
 import subprocess
 import sys
 import textwrap
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -442,3 +446,421 @@ def test_avoid_summary_has_followers():
     result = runner.invoke(app, ["avoid", "--trials", "2", "--quiet"])
     assert result.exit_code == 0, result.output
     assert "followers        mean" in result.stdout
+
+
+# -- 13. 3D flights and their outputs, as a hostile user tried them ------------------------
+
+
+def test_the_flight_memory_estimate_counts_the_radio_ring_and_the_series(monkeypatch):
+    # --delay keeps delay + 1 steps of every drone's broadcasts: 1e8 steps of 15 drones
+    # were 96 GiB the estimate did not see (a MemoryError traceback in 3D, the OOM
+    # killer in 2D).
+    import flocknav.resources
+    from flocknav.navigation import check_flights_memory, navigation_scenario
+
+    seen: list[float] = []
+    monkeypatch.setattr(
+        flocknav.resources, "check_memory", lambda what, needed: seen.append(needed)
+    )
+    scenario = replace(navigation_scenario(3), max_steps=10**6)
+    cases = [{"dim": 3}, {"dim": 3, "delay": 10**6}, {"dim": 3, "p_loss": 0.5},
+             {"dim": 2, "delay": 10**6}]  # fmt: skip
+    for case in cases:
+        check_flights_memory(FlockingParams(**case), scenario, 1, 1, scenario.run())
+    check_flights_memory(FlockingParams(dim=3), replace(scenario, swarm_metrics=True), 1, 1,
+                         scenario.run())  # fmt: skip
+    plain, delayed, lossy, delayed_2d, swarm = seen
+    ring = (10**6 + 1) * 15 * (6 * 8 + 1 + 2 * 8)  # sent positions and headings, flag, hops
+    assert delayed - plain >= ring and delayed_2d - plain >= 0.7 * ring
+    assert lossy - plain >= (10**6 + 1) * 16  # the radio's two counts a step
+    assert swarm - plain >= (10**6 + 1) * 24  # cohesion, connectivity, separation a step
+
+
+def test_a_delay_that_cannot_fit_is_refused_up_front():
+    result = runner.invoke(app, ["navigate", "--dim", "3", "--agents", "1000", "--max-steps",
+                                 str(10**9), "--delay", str(10**9), "--trials", "1",
+                                 "--quiet"])  # fmt: skip
+    refused(result, "memory: 1 flight of 1000 drones over 1000000000 steps with messages "
+                    "delayed 1000000000 steps needs about")  # fmt: skip
+
+
+def said(result: Any) -> list[str]:
+    """The lines on stderr, but the note that the kernels are being compiled."""
+    return [line for line in result.stderr.splitlines() if "compiling the kernels" not in line]
+
+
+def small_flight(*extra: str) -> list[str]:
+    return ["avoid", "--dim", "3", "--trials", "2", "--max-steps", "12", "--workers", "1",
+            "--quiet", *extra]  # fmt: skip
+
+
+def test_an_output_that_cannot_be_written_loses_no_other(tmp_path, monkeypatch):
+    # A full disk: the netCDF writer crashed the process (a traceback, then a segfault)
+    # and took --out and the summary with it.
+    import shutil
+
+    import flocknav.cli
+
+    free = shutil.disk_usage(tmp_path).free
+    usage = shutil.disk_usage
+    monkeypatch.setattr(shutil, "disk_usage",
+                        lambda p: usage(p)._replace(free=4096) if str(p) == str(tmp_path)
+                        else usage(p))  # fmt: skip
+
+    def no_space(fig, path):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(flocknav.cli, "save_figure", no_space)
+    out, rec, png, page = (tmp_path / n for n in ("o.csv", "r.nc", "p.png", "v.html"))
+    # (A lap ends when it ends: the recording's size is known only after the flights.)
+    lap = ["navigate", "--dim", "3", "--trials", "2", "--max-steps", "12", "--workers", "1",
+           "--quiet"]  # fmt: skip
+    result = runner.invoke(app, [*lap, "--out", str(out), "--record", str(rec), "--plot",
+                                 str(png), "--view", str(page)])  # fmt: skip
+    assert result.exit_code == 1, result.output
+    assert "followers" in result.stdout and f"trials written   {out}" in result.stdout
+    assert out.exists() and page.exists() and not rec.exists() and not png.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o.csv", "v.html"]  # no temporaries
+    assert said(result) == [
+        f"error: record: cannot write {str(rec)!r}: it needs about 90.7 KiB, and only 4.0 KiB "
+        f"are free on the disk of {str(tmp_path)!r}",
+        f"error: plot: cannot write {str(png)!r} (No space left on device)",
+        "flocknav navigate: 2 outputs not written; everything else was",
+    ]
+    assert free > 4096
+    # A flight that flies all its steps (avoid): the size is known, refused before any work.
+    result = runner.invoke(app, small_flight("--out", str(tmp_path / "o2.csv"), "--record",
+                                             str(rec)))  # fmt: skip
+    refused(result, f"record: cannot write {str(rec)!r}: it needs about 90.7 KiB, and only")
+    assert not (tmp_path / "o2.csv").exists()
+
+
+def test_a_recording_is_not_started_on_a_disk_without_room_for_it(tmp_path, monkeypatch):
+    import shutil
+
+    from flocknav.navigation import avoidance_scenario
+    from flocknav.trajectory import Trajectory
+
+    flights = run_flights(FlockingParams(dim=3), replace(avoidance_scenario(3), max_steps=5),
+                          trials=1, workers=1, record_every=1)  # fmt: skip
+    traj = Trajectory.from_flights(flights, "avoid")
+    usage = shutil.disk_usage
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(p)._replace(free=10))
+    message = r"^record: cannot write '.*r\.nc': it needs about 70\.3 KiB, and only 10 B are free"
+    with pytest.raises(ValueError, match=message):
+        traj.write(tmp_path / "sub" / "r.nc")
+    assert not (tmp_path / "sub").exists() or not any((tmp_path / "sub").iterdir())
+    monkeypatch.setattr(shutil, "disk_usage", usage)
+    assert Trajectory.read(traj.write(tmp_path / "r.nc")).dim == 3
+
+
+def _stop_at(trial: int, real: Any) -> Any:
+    """``real`` (run_flight) that sends this process SIGTERM during flight ``trial``."""
+    import signal
+
+    def fly(*args: Any, **kwargs: Any) -> Any:
+        result = real(*args, **kwargs)
+        if kwargs["trial"] == trial:
+            os.kill(os.getpid(), signal.SIGTERM)  # (the handler raises here, at once)
+        return result
+
+    return fly
+
+
+def test_a_stopped_flight_batch_keeps_the_finished_flights(tmp_path, monkeypatch):
+    import signal
+
+    import pandas as pd
+
+    import flocknav.navigation
+    from flocknav.trajectory import Trajectory
+
+    full = tmp_path / "full.csv"
+    assert runner.invoke(app, small_flight("--trials", "5", "--out", str(full))).exit_code == 0
+    monkeypatch.setattr(flocknav.navigation, "run_flight",
+                        _stop_at(2, flocknav.navigation.run_flight))  # fmt: skip
+    out, rec = tmp_path / "o.csv", tmp_path / "r.nc"
+    result = runner.invoke(app, small_flight("--trials", "5", "--out", str(out), "--record",
+                                             str(rec)))  # fmt: skip
+    assert result.exit_code == 128 + signal.SIGTERM, result.output
+    assert result.stdout == "" and "Traceback" not in result.stderr
+    assert said(result) == [
+        "flocknav avoid: stopped by SIGTERM; the 2 of 5 flights that had finished (trials 0 to "
+        f"1) are in {out} and {rec}"
+    ]
+    kept = pd.read_csv(out)
+    pd.testing.assert_frame_equal(kept, pd.read_csv(full).iloc[:2])
+    assert Trajectory.read(rec).trials.tolist() == [0, 1]
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is put back
+
+
+def test_a_stopped_flight_batch_without_outputs_says_nothing_is_kept(monkeypatch):
+    import flocknav.navigation
+
+    monkeypatch.setattr(flocknav.navigation, "run_flight",
+                        _stop_at(0, flocknav.navigation.run_flight))  # fmt: skip
+    result = runner.invoke(app, small_flight())
+    assert result.exit_code == 143 and said(result) == [
+        "flocknav avoid: stopped by SIGTERM; 0 of 2 flights had finished; nothing is kept (give "
+        "--out FILE to keep the finished flights' rows)"
+    ]
+
+
+def test_a_stopped_alignment_or_order_run_says_what_it_kept(tmp_path, monkeypatch):
+    import signal
+
+    import pandas as pd
+
+    import flocknav.order
+    import flocknav.simulate
+
+    def stopped(*args: Any, **kwargs: Any) -> Any:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(flocknav.simulate, "run_trials", stopped)
+    result = runner.invoke(app, SMALL)
+    assert result.exit_code == 143 and said(result) == [
+        "flocknav align: stopped by SIGTERM; nothing is kept (the trials' table and files are "
+        "written when all trials have run)"
+    ]
+    real = flocknav.order.run_order
+    calls: list[int] = []
+
+    @functools.wraps(real)  # (the options' defaults are read from its signature)
+    def second_stops(*args: Any, **kwargs: Any) -> Any:
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(flocknav.order, "run_order", second_stops)
+    out = tmp_path / "o.csv"
+    result = runner.invoke(app, ["order", "--agents", "20", "--noise", "0,1,2", "--transient",
+                                 "5", "--steps", "5", "--trials", "2", "--out", str(out),
+                                 "--quiet"])  # fmt: skip
+    assert result.exit_code == 143 and said(result) == [
+        f"flocknav order: stopped by SIGTERM; the 1 of 3 points that had finished are in {out}"
+    ]
+    assert pd.read_csv(out)["point"].tolist() == [0, 0]
+
+
+def test_positions_and_scenarios_beyond_any_run_are_refused(tmp_path):
+    # A file with a drone at 1e300 or an obstacle at 1e300: plot and animate died in
+    # matplotlib (LinAlgError: Singular matrix); the API flew such scenarios with overflows.
+    import json
+
+    import xarray as xr
+
+    from flocknav.navigation import avoidance_scenario, navigation_scenario
+    from flocknav.scenarios import HalfSpace, Sphere, Waypoints
+
+    good = tmp_path / "a.nc"
+    assert runner.invoke(app, small_flight("--record", str(good))).exit_code == 0
+    ds = xr.open_dataset(good, engine="h5netcdf").load()
+    ds.close()
+    x = ds["x"].values.copy()
+    x[1, 3, 4] = 1e300
+    ds.assign(x=(ds["x"].dims, x)).to_netcdf(tmp_path / "far.nc", engine="h5netcdf")
+    config = json.loads(ds.attrs["config"])
+    config["scenario"]["obstacles"][0]["point"] = [1e300, 0.0, 0.0]
+    ds.attrs["config"] = json.dumps(config)
+    ds.to_netcdf(tmp_path / "wall.nc", engine="h5netcdf")
+    for command in (["plot", "-o", str(tmp_path / "p.png")], ["animate", "-o",
+                    str(tmp_path / "a.gif")]):  # fmt: skip
+        refused(runner.invoke(app, [command[0], str(tmp_path / "far.nc"), *command[1:]]),
+                f"trajectory: '{tmp_path / 'far.nc'}' is damaged: variable x: got 1e+300 for "
+                "drone 4 at trial 1 step 3, must be at most 1e+150 in magnitude")  # fmt: skip
+        refused(runner.invoke(app, [command[0], str(tmp_path / "wall.nc"), *command[1:]]),
+                f"trajectory: '{tmp_path / 'wall.nc'}' is damaged: config scenario: "
+                "obstacles[0].point: got 1e+300, must be at most 1e+100 in magnitude")  # fmt: skip
+    avoid, lap = avoidance_scenario(3), navigation_scenario(3)
+    with pytest.raises(ValueError, match=r"^obstacles\[1\]\.center: got 1e\+300, must be at most"):
+        replace(avoid, obstacles=(*avoid.obstacles, Sphere((1e300, 0.0, 0.0), 1.0)))
+    with pytest.raises(ValueError, match=r"^obstacles\[0\]\.point: got -1e\+101"):
+        replace(avoid, obstacles=(HalfSpace((-1e101, 0.0, 0.0), (1.0, 0.0, 0.0)),))
+    with pytest.raises(ValueError, match=r"^path\.points: got 1e\+101, must be at most"):
+        replace(lap, path=Waypoints(((0.0, 0.0, 1e101), (1.0, 1.0, 1.0))))
+    with pytest.raises(ValueError, match=r"^start_region: got 1e\+300, must be at most"):
+        replace(lap, start_region=(0.0, 0.0, 0.0, 1e300, 1e300, 1e300))
+    replace(avoid, obstacles=(HalfSpace((1e100, 0.0, 0.0), (-1.0, 0.0, 0.0)),))  # the limit
+
+
+def test_an_altitude_too_large_for_the_start_cube_is_refused_by_name():
+    # The start cube of side 1.7 rounded to a point: refused as a start_region the user
+    # never gave.
+    from flocknav.navigation import avoidance_scenario, navigation_scenario
+
+    message = "altitude: got 1e+17, must be less than 2^53 = 9.0072e+15 in magnitude"
+    refused(runner.invoke(app, ["navigate", "--dim", "3", "--altitude", "1e17"]), message)
+    refused(runner.invoke(app, ["avoid", "--dim", "3", "--altitude", "1e17"]), message)
+    with pytest.raises(ValueError, match=r"^altitude: got 9\.0072e\+15, must be less than 2\^53"):
+        navigation_scenario(3, altitude=2.0**53)
+    assert avoidance_scenario(3, altitude=-(2.0**53 - 1)).start_region[2] < -(2.0**53 - 2)
+
+
+@pytest.mark.parametrize(
+    ("density", "message"),
+    [("1e-320", "density: got 1e-320, which makes the box side sqrt(N / density) = inf"),
+     ("1,1e-320", "density: got 1e-320, which makes the box side sqrt(N / density) = inf"),
+     ("1,nan", "density: got nan, must be a finite number > 0"),
+     ("2,0", "density: got 0.0, must be a finite number > 0")],
+)  # fmt: skip
+def test_order_densities_are_refused_under_their_own_name(density, message):
+    refused(runner.invoke(app, ["order", "--density", density, "--quiet"]), message)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [(["plot", "", "-o", "x.png"], "trajectory: got '', must be a file name"),
+     (["plot", "x.nc", "-o", ""], "output: got '', must be a file name"),
+     (["navigate", "--record", ""], "record: got '', must be a file name"),
+     (["avoid", "--config", " "], "config: got ' ', must be a file name"),
+     (["sweep", ""], "config: got '', must be a file name"),
+     (["plot", "/dev/null", "-o", "x.png"], "trajectory: no file '/dev/null' (not a regular file)"),
+     (["view", ".", "-o", "x.html"], "trajectory: no file '.' (a folder)")],
+)  # fmt: skip
+def test_empty_file_names_and_files_that_are_not_files_are_named(args, message):
+    # An empty name was read as '.' and reported as "no file '.'".
+    refused(runner.invoke(app, args), message)
+
+
+def test_flight_reports_say_what_they_measured():
+    result = runner.invoke(app, ["avoid", "--dim", "3", "--max-steps", "10", "--t-dis", "301",
+                                 "--max-neighbours", "100000000000", "--trials", "1",
+                                 "--quiet"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "max_neighbours = 100000000000  (docs/realworld.md)" in result.stdout  # not 1e+11
+    assert "over the last 11 steps (all; t_dis = 301), averaged over trials" in result.stdout
+
+
+def test_an_animation_of_one_frame_says_one_frame(tmp_path):
+    rec = tmp_path / "r.nc"
+    assert runner.invoke(app, small_flight("--record", str(rec))).exit_code == 0
+    result = runner.invoke(app, ["animate", str(rec), "-o", str(tmp_path / "a.gif"), "--stride",
+                                 "100", "--quiet"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith("flocknav animate: 1 frame of trial 0 (avoid 3D)")
+
+
+def test_every_flag_shows_its_default_as_off():
+    for command in ("navigate", "reproduce", "animate", "tune"):
+        text = " ".join(runner.invoke(app, [command, "--help"]).stdout.split())
+        assert "no-quiet]" not in text and "no-quick]" not in text
+        assert "No progress bar [default: off]" in text
+
+
+@pytest.mark.parametrize(("dim", "side"), [("2", "1.917"), ("3", "1.7")])
+def test_a_wall_inside_the_start_region_is_refused_by_name(dim, side):
+    # It was refused as a start_region (that the user never gave) overlapping obstacles[0].
+    message = f"wall: got 0.5, must be at x >= {side}: the flock starts in x from 0 to {side}"
+    refused(runner.invoke(app, ["avoid", "--dim", dim, "--wall", "0.5"]), message)
+    result = runner.invoke(app, ["avoid", "--dim", dim, "--wall", side, "--max-steps", "2",
+                                 "--trials", "1", "--quiet"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+
+
+def _no_space(*args: Any, **kwargs: Any) -> Any:
+    raise OSError(28, "No space left on device")
+
+
+def test_drawing_commands_on_a_full_disk_fail_in_one_line(tmp_path, monkeypatch):
+    # plot, view and animate (GIF) printed tracebacks; Pillow's GIF writer failed again
+    # when collected ("Exception ignored in PluginV3.__del__").
+    import pathlib
+
+    import flocknav.cli
+    import flocknav.viewer
+
+    rec = tmp_path / "r.nc"
+    assert runner.invoke(app, small_flight("--record", str(rec))).exit_code == 0
+    cases = [
+        (flocknav.cli, "save_figure", ["plot", str(rec), "-o", str(tmp_path / "p.png")]),
+        (flocknav.viewer, "write_view", ["view", str(rec), "-o", str(tmp_path / "v.html")]),
+        (pathlib.Path, "write_bytes", ["animate", str(rec), "-o", str(tmp_path / "a.gif"),
+                                       "--quiet"]),
+    ]  # fmt: skip
+    for owner, name, args in cases:
+        with monkeypatch.context() as patch:
+            patch.setattr(owner, name, _no_space)
+            result = runner.invoke(app, args)
+        assert result.exit_code == 1, result.output
+        assert said(result) == [f"error: output: cannot write {args[3]!r} (No space left on "
+                                "device)"]  # fmt: skip
+        assert "Traceback" not in result.stderr and result.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.nc"]
+
+
+def test_a_video_that_ffmpeg_did_not_finish_is_not_reported_as_written(tmp_path, monkeypatch):
+    # ffmpeg out of disk space printed its error, but the command said it had written the
+    # video and kept the truncated file.
+    from pathlib import Path
+
+    import imageio_ffmpeg
+
+    from flocknav.animation import check_mp4
+
+    rec, good = tmp_path / "r.nc", tmp_path / "good.mp4"
+    assert runner.invoke(app, small_flight("--record", str(rec))).exit_code == 0
+    result = runner.invoke(app, ["animate", str(rec), "-o", str(good), "--quiet"])
+    assert result.exit_code == 0, result.output
+    check_mp4(good)  # a whole video passes
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(OSError, match="ffmpeg did not finish the video"):
+        check_mp4(cut)
+    data = good.read_bytes()
+
+    def truncating(path: str, *args: Any, **kwargs: Any) -> Any:
+        Path(path).write_bytes(data[:1000])  # what a full disk leaves
+        while True:
+            yield
+
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", truncating)
+    out = tmp_path / "bad.mp4"
+    result = runner.invoke(app, ["animate", str(rec), "-o", str(out), "--quiet"])
+    assert result.exit_code == 1 and not out.exists(), result.output
+    assert said(result) == [f"error: output: cannot write {str(out)!r} (ffmpeg did not finish "
+                            "the video (1000 bytes, incomplete: is the disk full?))"]  # fmt: skip
+
+
+def test_reproduce_on_a_full_disk_fails_in_one_line(tmp_path, monkeypatch):
+    import flocknav.experiments
+
+    monkeypatch.setitem(flocknav.experiments.EXPERIMENTS, "fig3", lambda settings: object())
+    monkeypatch.setattr(flocknav.experiments, "write_outcome", _no_space)
+    result = runner.invoke(app, ["reproduce", "fig3", "--out", str(tmp_path / "r"), "--quiet"])
+    assert result.exit_code == 1, result.output
+    assert said(result) == [f"error: out: cannot write fig3's results to '{tmp_path / 'r'}' (No "
+                            "space left on device)"]  # fmt: skip
+
+
+def test_an_informed_drone_failing_twice_is_refused_under_both_names():
+    # "failures: drone 0 is listed twice" when it was listed once and failed once by
+    # --fail-informed-at.
+    message = "fail_informed_at: got 10, but failures already has informed drone 0 fail at step 3"
+    refused(runner.invoke(app, ["navigate", "--failures", "0:3", "--fail-informed-at", "10"]),
+            message)  # fmt: skip
+
+
+def test_order_reads_a_config_with_the_keys_of_its_sweep_points(tmp_path):
+    # Every other set-up took --config; order, a sweep kind too, had none.
+    from flocknav.setups import KEYS
+
+    config = tmp_path / "o.toml"
+    config.write_text("dim = 3\nagents = 30\ntransient = 5\nsteps = 5\nnoise = 1.5\n"
+                      "trials = 2\nseed = 3\n")  # fmt: skip
+    same = ["--dim", "3", "--agents", "30", "--transient", "5", "--steps", "5", "--trials", "2",
+            "--seed", "3", "--quiet", "--json"]  # fmt: skip
+    by_file = runner.invoke(app, ["order", "--config", str(config), "--quiet", "--json"])
+    by_options = runner.invoke(app, ["order", *same, "--noise", "1.5"])
+    assert by_file.exit_code == 0, by_file.output
+    assert json.loads(by_file.stdout)["points"] == json.loads(by_options.stdout)["points"]
+    over = runner.invoke(app, ["order", "--config", str(config), "--noise", "0,2", "--quiet",
+                               "--json"])  # fmt: skip
+    assert [p["noise"] for p in json.loads(over.stdout)["points"]] == [0.0, 2.0]
+    config.write_text("bogus = 1\n")
+    refused(runner.invoke(app, ["order", "--config", str(config)]),
+            f"config: unknown key 'bogus' in {str(config)!r}; allowed keys: agents")  # fmt: skip
+    for key in KEYS["order"]:  # every key of a sweep point of kind order is a key here
+        config.write_text(f"{key} = []\n")
+        assert "unknown key" not in runner.invoke(app, ["order", "--config", str(config)]).stderr

@@ -192,6 +192,32 @@ def _animate3d(
     return len(picks)
 
 
+def check_mp4(path: Path) -> None:
+    """Raise ``OSError`` unless ``path`` is a whole MP4 file: top-level boxes that fill
+    it exactly, among them ``moov`` (which ffmpeg writes last) and ``mdat``."""
+    size = path.stat().st_size
+    seen: set[bytes] = set()
+    with path.open("rb") as fh:
+        at = 0
+        while at < size:
+            fh.seek(at)
+            head = fh.read(16)
+            if len(head) < 8:
+                break
+            length, kind = int.from_bytes(head[:4], "big"), head[4:8]
+            if length == 1 and len(head) == 16:  # a 64-bit size
+                length = int.from_bytes(head[8:16], "big")
+            elif length == 0:  # to the end of the file
+                length = size - at
+            if length < 8:
+                break
+            seen.add(kind)
+            at += length
+    if at != size or not {b"moov", b"mdat"} <= seen:
+        raise OSError(f"ffmpeg did not finish the video ({size} bytes, incomplete: is the disk "
+                      "full?)")  # fmt: skip
+
+
 class _Writer:
     """Frames to a GIF (Pillow, via imageio) or an MP4 (imageio-ffmpeg's ffmpeg)."""
 
@@ -222,8 +248,13 @@ class _Writer:
     def __exit__(self, *exc: object) -> None:
         if self.ffmpeg is not None:
             self.ffmpeg.close()
+            if exc[0] is None:  # (ffmpeg's own failure, a full disk, is not raised)
+                check_mp4(self.path)
         elif self.frames and exc[0] is None:
             import imageio.v3 as iio
 
-            iio.imwrite(self.path, np.stack(self.frames), extension=".gif",
-                        duration=1000.0 / self.fps, loop=0)  # fmt: skip
+            # Encoded in memory, then written: a full disk is then a plain OSError
+            # (Pillow's writer, failing on the file, fails again when collected).
+            data = iio.imwrite("<bytes>", np.stack(self.frames), extension=".gif",
+                               duration=1000.0 / self.fps, loop=0)  # fmt: skip
+            self.path.write_bytes(data)

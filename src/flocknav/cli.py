@@ -12,10 +12,11 @@ import json
 import math
 import os
 import sys
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import typer
 from typer.core import TyperGroup
@@ -120,7 +121,16 @@ def _strict(option: option_table.Option) -> Callable[[str], Any] | None:
         return lambda text: parse_integer(option.name, text)
     if option.type is float:
         return lambda text: parse_real(option.name, text)
+    if option.type is Path:
+        return lambda text: _path(option.name, text)
     return None
+
+
+def _path(name: str, text: str) -> Path:
+    """A file or folder name; an empty one is refused (``Path("")`` would be ``.``)."""
+    if not text.strip():
+        raise ValueError(f"{name}: got {text!r}, must be a file name")
+    return Path(text)
 
 
 def _signature(command: str) -> inspect.Signature:
@@ -134,11 +144,13 @@ def _signature(command: str) -> inspect.Signature:
     for option in option_table.for_command(command):
         shown = option.shown_default() is not None
         if option.argument:
-            info: Any = typer.Argument(help=option.help_text(), show_default=False)
+            info: Any = typer.Argument(help=option.help_text(), show_default=False,
+                                       parser=_strict(option))  # fmt: skip
         else:
             names = (*((option.short,) if option.short else ()),
                      *((option.flag,) if option.flag else ()))  # fmt: skip
-            if option.short and not option.flag:
+            if (option.short or option.is_flag) and not option.flag:
+                # (a flag has one spelling: off unless given, no --no-quiet)
                 names += ("--" + option.name.replace("_", "-"),)
             info = typer.Option(*names, help=option.help_text(), parser=_strict(option),
                                 show_default=not shown)  # fmt: skip
@@ -304,28 +316,72 @@ def save_figure(fig: Any, path: Path) -> None:
         plt.close(fig)
 
 
+def _attempt(option: str, path: Path, write: Callable[[], object], errors: list[str]) -> bool:
+    """Write one output after the run; a failure (a full disk, a folder gone) becomes a
+    line in ``errors`` instead of losing the other outputs and the summary."""
+    try:
+        write()
+    except ValueError as exc:  # (the writer's own line: "record: cannot write ...")
+        errors.append(str(exc))
+        return False
+    except OSError as exc:
+        reason = " ".join(str(exc.strerror or exc).split())
+        errors.append(f"{option}: cannot write {str(path)!r} ({reason[:200]})")
+        return False
+    return True
+
+
+def _report_errors(command: str, errors: list[str]) -> None:
+    """After the summary: the outputs that could not be written, then exit status 1."""
+    if not errors:
+        return
+    for line in errors:
+        typer.echo(f"error: {line}", err=True)
+    typer.echo(f"flocknav {command}: {len(errors)} output{'s' if len(errors) > 1 else ''} "
+               "not written; everything else was", err=True)  # fmt: skip
+    raise typer.Exit(code=1)
+
+
+def _write_failed(option: str, path: Path, exc: OSError) -> typer.Exit:
+    """One line for the output of a command that only writes it (plot, view, animate),
+    when the writing fails (a full disk): exit status 1, not the traceback."""
+    errors: list[str] = []
+
+    def fail() -> None:
+        raise exc
+
+    _attempt(option, path, fail, errors)
+    typer.echo(f"error: {errors[0]}", err=True)
+    return typer.Exit(code=1)
+
+
 def _write_files(
     record: Path | None,
     plot: Path | None,
     recorded: Any,
     plot_run: Callable[[], Any],
     view: Path | None = None,
+    errors: list[str] | None = None,
 ) -> list[str]:
     """Write the trajectory file, the figure and the page; returns lines that say so.
 
     ``recorded`` is the run's Trajectory (None unless recorded); ``plot_run``
-    makes a trajectory of trial 0 recorded at every step, when needed.
+    makes a trajectory of trial 0 recorded at every step, when needed. An
+    output that cannot be written is skipped with a line in ``errors``.
     """
+    errors = [] if errors is None else errors
     lines = []
-    if record is not None:
-        recorded.write(record)
+    if record is not None and _attempt("record", record, lambda: recorded.write(record), errors):
         lines.append(f"  trajectory       {record}")
     if view is not None:
         from flocknav.viewer import write_view
 
-        page = write_view(recorded, view, trial=int(recorded.trials[0]))
-        frames = f"{page.frames} frame{'' if page.frames == 1 else 's'}"
-        lines.append(f"  page             {view} ({frames} of trial {page.trial})")
+        pages: list[Any] = []
+        if _attempt("view", view, lambda: pages.append(
+                write_view(recorded, view, trial=int(recorded.trials[0]))), errors):  # fmt: skip
+            page = pages[0]
+            frames = f"{page.frames} frame{'' if page.frames == 1 else 's'}"
+            lines.append(f"  page             {view} ({frames} of trial {page.trial})")
     if plot is not None:
         import matplotlib
 
@@ -334,8 +390,12 @@ def _write_files(
 
         every_step = recorded is not None and recorded.steps[1:2].tolist() == [1]
         traj = recorded if every_step else plot_run()
-        save_figure(figure(traj, int(traj.trials[0])), plot)
-        lines.append(f"  figure           {plot}")
+
+        def draw() -> None:
+            save_figure(figure(traj, int(traj.trials[0])), plot)
+
+        if _attempt("plot", plot, draw, errors):
+            lines.append(f"  figure           {plot}")
     return lines
 
 
@@ -441,21 +501,28 @@ def _align(options: dict[str, Any]) -> None:
     from flocknav.trajectory import Trajectory
 
     _compile_notice("align")
-    with _progress(batch["trials"], params.model, quiet) as progress:
-        result = run_trials(
-            params, replace(run, record_every=every) if recording else run,
-            trials=batch["trials"], seed=batch["seed"], workers=batch["workers"],
-            progress=progress,
-        )  # fmt: skip
+    with _stoppable() as stopped_by:
+        try:
+            with _progress(batch["trials"], params.model, quiet) as progress:
+                result = run_trials(
+                    params, replace(run, record_every=every) if recording else run,
+                    trials=batch["trials"], seed=batch["seed"], workers=batch["workers"],
+                    progress=progress,
+                )  # fmt: skip
+        except KeyboardInterrupt:
+            _stopped("align", stopped_by, "nothing is kept (the trials' table and files are "
+                     "written when all trials have run)")  # fmt: skip
     summary = result.summary()
+    errors: list[str] = []
     files = _write_files(
         record, plot, Trajectory.from_trials(result) if recording else None,
         lambda: Trajectory.from_trials(run_trials(
             params, replace(run, record_every=1), trials=1, seed=batch["seed"], workers=1)),
-        page,
+        page, errors,
     )  # fmt: skip
     _emit(summary, result.to_frame(), out, as_json,
-          lambda: "\n".join([_report(summary, params, run, batch), *files]))  # fmt: skip
+          lambda: "\n".join([_report(summary, params, run, batch), *files]), errors,
+          "align")  # fmt: skip
 
 
 align = app.command("align")(_command("align", _align))
@@ -490,6 +557,17 @@ def _order(options: dict[str, Any]) -> None:
 
     table = option_table.for_command("order")
     given = {o.name: options[o.name] for o in table if o.role != option_table.OUTPUT}
+    if options["config"] is not None:  # under the options given, as for align
+        from flocknav.config import load_config
+
+        try:
+            keys = {**KEYS["order"], **{k: option_table.option("order", k).type
+                                        for k in BATCH_KEYS}}  # fmt: skip
+            for key, value in load_config(options["config"], keys).items():
+                if given.get(key) is None:  # (noise and density: one number, as a string)
+                    given[key] = repr(value) if key in ("noise", "density") else value
+        except ValueError as exc:
+            raise _fail(str(exc)) from None
     # The model's options as given (the model fills in the rest); the run's
     # and the batch's with their defaults.
     own = ("model", "noise", "density", "transient", "steps", "every", "trials", "seed",
@@ -537,25 +615,37 @@ def _order(options: dict[str, Any]) -> None:
         raise _fail(str(exc)) from None
     _compile_notice("order")
     finished: list[Any] = []
+    out_error: list[str] = []  # (the last failure to write --out, if it failed)
 
     def keep(point: Any) -> None:  # every finished point is in --out at once
         finished.append(point)
         if out is not None:
-            write_table(_order_rows(finished), out)
+            out_error.clear()
+            _attempt("out", out, lambda: write_table(_order_rows(finished), out), out_error)
 
-    with _progress(len(points) * batch["trials"], "order", quiet) as progress:
-        curve = run_curve(points, **run, **batch, progress=progress, done=keep)
+    with _stoppable() as stopped_by:
+        try:
+            with _progress(len(points) * batch["trials"], "order", quiet) as progress:
+                curve = run_curve(points, **run, **batch, progress=progress, done=keep)
+        except KeyboardInterrupt:
+            done = len(finished)
+            hint = "" if out is not None else " (give --out FILE to keep the finished points)"
+            kept = f"{done} of {len(points)} points had finished; nothing is kept{hint}"
+            if done and out is not None and not out_error:
+                kept = f"the {done} of {len(points)} points that had finished are in {out}"
+            _stopped("order", stopped_by, kept)
     rows = [point.summary() for point in curve]
     seconds = sum(point.seconds for point in curve)
     points_json = [{k: _json_number(v) for k, v in row.items()} for row in rows]
     summary = {"agents": base.agents, "box": curve[0].params.box, "trials": batch["trials"],
                "seconds": seconds, "points": points_json}  # fmt: skip
+    trials_text = f"{batch['trials']} trial{'s' if batch['trials'] > 1 else ''}"
     lines = [
         f"flocknav order: {base.model}  N = {base.agents}  v0 = {base.speed:g}  "
         f"r = {base.radius:g}  noise model {base.noise_model}"
         f"{'  (each drone counts itself)' if base.include_self else ''}"
         f"{'  in 3D' if base.dim == 3 else ''}",
-        f"  {batch['trials']} trials a point; transient {run['transient']}, then "
+        f"  {trials_text} a point; transient {run['transient']}, then "
         f"{run['steps']} steps sampled every {run['every']}",
         "      noise  density      box     phi_mean   phi_sem  susceptibility   binder",
     ]
@@ -567,27 +657,35 @@ def _order(options: dict[str, Any]) -> None:
             f"{row['binder']:7.4f}"
         )
     lines.append(f"  wall time        {seconds:.2f} s")
+    errors = list(out_error)
     if record is not None or view is not None:
-        lines += _order_recordings(curve, recorded_run, batch, record, view)
+        with _stoppable() as stopped_by:
+            try:
+                lines += _order_recordings(curve, recorded_run, batch, record, view, errors)
+            except KeyboardInterrupt:
+                kept = (f"the whole curve is in {out}" if out is not None and not errors
+                        else "the curve was not written (no --out)")  # fmt: skip
+                _stopped("order", stopped_by, f"{kept}; the recordings are not all written")
     if plot is not None:
         import matplotlib
 
         matplotlib.use("Agg")
         from flocknav.plots import order_curve
 
-        save_figure(order_curve(rows), plot)
-        lines.append(f"  figure           {plot}")
+        if _attempt("plot", plot, lambda: save_figure(order_curve(rows), plot), errors):
+            lines.append(f"  figure           {plot}")
     if as_json:
         typer.echo(json.dumps(summary))
-        return
-    typer.echo("\n".join(lines))
-    if out is not None:
-        typer.echo(f"  trials written   {out}")
+    else:
+        typer.echo("\n".join(lines))
+        if out is not None and not out_error:
+            typer.echo(f"  trials written   {out}")
+    _report_errors("order", errors)
 
 
 def _order_recordings(
     curve: list[Any], run: RunParams, batch: dict[str, Any], record: Path | None,
-    view: Path | None,
+    view: Path | None, errors: list[str],
 ) -> list[str]:  # fmt: skip
     """Each point's trials recorded (``--record``) and trial 0 as a page (``--view``; with
     ``--view`` alone only trial 0 is rerun).
@@ -607,7 +705,7 @@ def _order_recordings(
         trials = run_trials(point.params, run, trials=batch["trials"] if record else 1,
                             seed=batch["seed"], workers=batch["workers"])  # fmt: skip
         lines += _write_files(named(record, k), None, Trajectory.from_trials(trials),
-                              lambda: None, named(view, k))  # fmt: skip
+                              lambda: None, named(view, k), errors)  # fmt: skip
     return lines
 
 
@@ -666,17 +764,25 @@ def _progress(total: int, desc: str, quiet: bool) -> Iterator[Callable[..., None
 
 
 def _emit(
-    summary: dict[str, Any], frame: Any, out: Path | None, as_json: bool, text: Callable[[], str]
+    summary: dict[str, Any],
+    frame: Any,
+    out: Path | None,
+    as_json: bool,
+    text: Callable[[], str],
+    errors: list[str] | None = None,
+    command: str = "",
 ) -> None:
-    """Write the table (if asked), then print the summary as JSON or text."""
-    if out is not None:
-        write_table(frame, out)
+    """Write the table (if asked), then print the summary as JSON or text; then the
+    outputs that could not be written (``errors``), if any, and exit status 1."""
+    errors = [] if errors is None else errors
+    written = out is not None and _attempt("out", out, lambda: write_table(frame, out), errors)
     if as_json:
         typer.echo(json.dumps({k: _json_number(v) for k, v in summary.items()}))
-        return
-    typer.echo(text())
-    if out is not None:
-        typer.echo(f"  trials written   {out}")
+    else:
+        typer.echo(text())
+        if written:
+            typer.echo(f"  trials written   {out}")
+    _report_errors(command, errors)
 
 
 def _json_number(value: Any) -> Any:
@@ -705,6 +811,16 @@ def _resolve_flight(
     check_flights_memory(params, scenario, batch["trials"], batch["workers"], scenario.run(every))
     if options.get("plot") is not None:  # trial 0 again, recorded at every step
         check_flights_memory(params, scenario, 1, 1, scenario.run(1))
+    from flocknav.scenarios.paths import ConstantHeading
+
+    record = options.get("record")
+    if record is not None and (scenario.laps == 0 or isinstance(scenario.path, ConstantHeading)):
+        # Every flight flies max_steps steps: the file's size is known before any work.
+        from flocknav.trajectory import check_disk_space, recording_bytes
+
+        frames = scenario.max_steps // batch["record_every"] + 1
+        size = recording_bytes(batch["trials"], frames, params.agents, params.dim)
+        check_disk_space("record", record, size)
     return params, {**batch, "scenario": scenario}
 
 
@@ -717,7 +833,7 @@ def _flight_header(command: str, params: Any, batch: dict[str, Any]) -> list[str
     from dataclasses import fields
 
     defaults = {f.name: f.default for f in fields(params)}
-    changed = [f"{k} = {getattr(params, k):g}" for k in _CONDITIONS
+    changed = [f"{k} = {option_table.format_default(getattr(params, k))}" for k in _CONDITIONS
                if getattr(params, k) != defaults[k]]  # fmt: skip
     failures = batch["scenario"].failures
     if failures:
@@ -811,11 +927,14 @@ def _avoid_report(params: Any, batch: dict[str, Any], s: dict[str, Any]) -> list
         if isinstance(w.heading, tuple)
         else f"{w.heading:.4f}"
     )
+    # (Dis averages what there is when the flight is shorter than t_dis.)
+    span = min(scenario.t_dis, scenario.max_steps + 1)
+    over = f"{span} steps" + ("" if span == scenario.t_dis else f" (all; t_dis = {scenario.t_dis})")
     return [
         f"  obstacle         wall x = {w.point[0]:g} (detected within {w.detection:g}, "
         f"avoidance heading {heading})",
         f"  Dis (eq. 24)     {s['dis_mean']:.4f}  mean distance to the wall over the last "
-        f"{scenario.t_dis} steps, averaged over trials",
+        f"{over}, averaged over trials",
         f"  closest approach {s['closest_approach_min']:.4f}  (min over drones, steps and trials;"
         " > 0: nobody reached the wall)",
         f"  crossed          {s['crossed']} of {s['trials']} trials; {s['collisions']} moves ended "
@@ -840,22 +959,32 @@ def _fly(
     recording = record is not None or page is not None
     scenario = batch["scenario"]
     _compile_notice(command)
-    with _progress(batch["trials"], command, quiet) as progress:
-        flights = run_flights(
-            params,
-            scenario,
-            trials=batch["trials"],
-            seed=batch["seed"],
-            workers=batch["workers"],
-            record_every=batch["record_every"] if recording else 0,
-            progress=progress,
-        )
+    finished: dict[int, Any] = {}  # trial -> FlightResult, as each flight ends
+    begin = time.perf_counter()
+    with _stoppable() as stopped_by:
+        try:
+            with _progress(batch["trials"], command, quiet) as progress:
+                flights = run_flights(
+                    params,
+                    scenario,
+                    trials=batch["trials"],
+                    seed=batch["seed"],
+                    workers=batch["workers"],
+                    record_every=batch["record_every"] if recording else 0,
+                    progress=progress,
+                    done=lambda result: finished.__setitem__(result.trial, result),
+                )
+        except KeyboardInterrupt:
+            kept = _keep_flights(command, params, batch, finished, (out, record),
+                                 time.perf_counter() - begin)  # fmt: skip
+            _stopped(command, stopped_by, kept)
     s = flights.summary()
+    errors: list[str] = []
     files = _write_files(
         record, plot, Trajectory.from_flights(flights, command) if recording else None,
         lambda: Trajectory.from_flights(run_flights(
             params, scenario, trials=1, seed=batch["seed"], workers=1, record_every=1), command),
-        page,
+        page, errors,
     )  # fmt: skip
 
     def text() -> str:
@@ -870,7 +999,47 @@ def _fly(
         ]
         return "\n".join(lines)
 
-    _emit(s, flights.to_frame(), out, as_json, text)
+    _emit(s, flights.to_frame(), out, as_json, text, errors, command)
+
+
+def _keep_flights(
+    command: str,
+    params: Any,
+    batch: dict[str, Any],
+    finished: dict[int, Any],
+    paths: tuple[Path | None, Path | None],
+    seconds: float,
+) -> str:
+    """Write the flights that finished before a stop (trials 0 .. k-1: they start in order)
+    to ``--out`` and ``--record``; returns what was kept, in words."""
+    from flocknav.navigation import Flights
+    from flocknav.trajectory import Trajectory
+
+    done = 0
+    while done in finished:
+        done += 1
+    total = batch["trials"]
+    wanted = any(p is not None for p in paths)
+    if not done or not wanted:
+        hint = "" if wanted else " (give --out FILE to keep the finished flights' rows)"
+        return f"{done} of {total} flights had finished; nothing is kept{hint}"
+    flights = Flights(params, batch["scenario"], batch["seed"],
+                      tuple(finished[i] for i in range(done)), seconds)  # fmt: skip
+    errors: list[str] = []
+    written = []
+    out, record = paths
+    if out is not None and _attempt("out", out, lambda: write_table(flights.to_frame(), out),
+                                    errors):  # fmt: skip
+        written.append(str(out))
+    if record is not None and _attempt(
+        "record", record, lambda: Trajectory.from_flights(flights, command).write(record), errors
+    ):
+        written.append(str(record))
+    for line in errors:
+        typer.echo(f"error: {line}", err=True)
+    where = f"are in {' and '.join(written)}" if written else "could not be written"
+    trials = "trial 0" if done == 1 else f"trials 0 to {done - 1}"
+    return f"the {done} of {total} flights that had finished ({trials}) {where}"
 
 
 def _animate(options: dict[str, Any]) -> None:
@@ -895,11 +1064,15 @@ def _animate(options: dict[str, Any]) -> None:
         frames = len(range(0, traj.check_trial(trial), stride))
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    with _progress(frames, "frames", quiet) as progress:
-        done = render(traj, output, trial=trial, stride=stride, fps=fps, progress=progress,
-                      rotate=rotate)  # fmt: skip
+    try:
+        with _progress(frames, "frames", quiet) as progress:
+            done = render(traj, output, trial=trial, stride=stride, fps=fps, progress=progress,
+                          rotate=rotate)  # fmt: skip
+    except OSError as exc:
+        raise _write_failed("output", output, exc) from None
     dims = " 3D" if traj.dim == 3 else ""
-    typer.echo(f"flocknav animate: {done} frames of trial {trial} ({traj.kind}{dims}) -> {output}")
+    typer.echo(f"flocknav animate: {done} frame{'' if done == 1 else 's'} of trial {trial} "
+               f"({traj.kind}{dims}) -> {output}")  # fmt: skip
 
 
 animate = app.command("animate")(_command("animate", _animate))
@@ -924,6 +1097,8 @@ def _view(options: dict[str, Any]) -> None:
         raise _fail(exc.message(cli=True)) from None
     except ValueError as exc:
         raise _fail(str(exc)) from None
+    except OSError as exc:
+        raise _write_failed("output", output, exc) from None
     typer.echo(
         f"flocknav view: {page.frames} frame{'' if page.frames == 1 else 's'} of trial "
         f"{page.trial} ({page.drones} drones, "
@@ -976,7 +1151,13 @@ def _reproduce(options: dict[str, Any]) -> None:
                 settings = Settings(quick=quick, trials=trials, seed=seed, workers=workers,
                                     progress=bar)  # fmt: skip
                 outcome = EXPERIMENTS[name](settings)
-            write_outcome(outcome, out)
+            try:
+                write_outcome(outcome, out)
+            except OSError as exc:
+                kept = f"; the finished ({', '.join(finished)}) are in {out}" if finished else ""
+                typer.echo(f"error: out: cannot write {name}'s results to {str(out)!r} "
+                           f"({exc.strerror or exc}){kept}", err=True)  # fmt: skip
+                raise typer.Exit(code=1) from None
             finished.append(name)
             seconds = time.perf_counter() - begin
             typer.echo(f"{name:7s} {seconds:7.1f} s  -> {out / name}.{{parquet,json,png}}")
@@ -1028,6 +1209,42 @@ def _stop_on_sigterm(stopped_by: list[int] | None) -> None:
         raise KeyboardInterrupt
 
     _PREVIOUS_SIGTERM.append(signal.signal(signal.SIGTERM, stop))
+
+
+@contextmanager
+def _stoppable() -> Iterator[list[int]]:
+    """While the block runs, SIGTERM interrupts as SIGINT does (KeyboardInterrupt), once:
+    a second SIGTERM ends the process at once. Yields the list that receives the
+    signal's number. (Only the main thread can set handlers; elsewhere nothing changes.)"""
+    import signal
+    import threading
+
+    stopped_by: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield stopped_by
+        return
+
+    def stop(signum: int, frame: Any) -> None:
+        if stopped_by:  # (asked twice: no more waiting for the trials under way)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGTERM)
+        stopped_by.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield stopped_by
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _stopped(command: str, stopped_by: list[int], kept: str) -> NoReturn:
+    """Say in one line that the run was stopped and what it kept; exit 128 + the signal."""
+    import signal
+
+    signum = stopped_by[0] if stopped_by else int(signal.SIGINT)
+    typer.echo(f"flocknav {command}: stopped by {signal.Signals(signum).name}; {kept}", err=True)
+    raise typer.Exit(code=128 + signum)
 
 
 def check_scheduler(address: str) -> None:
@@ -1164,7 +1381,10 @@ def _plot(options: dict[str, Any]) -> None:
     matplotlib.use("Agg")
     from flocknav.plots import figure
 
-    save_figure(figure(traj, trial), output)
+    try:
+        save_figure(figure(traj, trial), output)
+    except OSError as exc:
+        raise _write_failed("output", output, exc) from None
     typer.echo(f"flocknav plot: trial {trial} ({traj.kind}{' 3D' if traj.dim == 3 else ''}) "
                f"-> {output}")  # fmt: skip
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from flocknav.params import (
     BOUNDARIES,
+    MAX_MAGNITUDE,
     RunParams,
     check_choice,
     check_dim,
@@ -298,6 +299,8 @@ class Scenario:
                 f"start_region: got {region}, must be (x0, y0, z0, x1, y1, z1), x1 > x0, "
                 "y1 > y0, z1 > z0"
             )
+        for c in region:
+            check_real("start_region", c)
         object.__setattr__(self, "start_region", region)
         if self.start_heading is not None:
             check_real("start_heading", self.start_heading)
@@ -334,7 +337,8 @@ _OBSTACLE_KINDS = {2: (HalfPlane, Disc, Segment), 3: (HalfSpace, Sphere, Cylinde
 
 
 def _check_scenario_dim(path: Path, obstacles: Any, dim: int) -> None:
-    """Refuse a path or obstacle of the other dimension than the scenario's, in one line."""
+    """Refuse a path or obstacle of the other dimension than the scenario's, or with a
+    coordinate beyond 1e100 in magnitude, in one line."""
     where = f"the scenario is {dim}D (informed_start has {dim} coordinates)"
     if isinstance(path, Waypoints) and path.dim != dim:
         raise ValueError(f"path: got {path.dim}D waypoints, must be {dim}D: {where}")
@@ -353,6 +357,29 @@ def _check_scenario_dim(path: Path, obstacles: Any, dim: int) -> None:
             )
         if not isinstance(o, _OBSTACLE_KINDS[dim]):
             raise ValueError(f"obstacles: got {o!r}, must be {names[dim]}")
+    for what, part in (("path", path), *((f"obstacles[{k}]", o) for k, o in enumerate(items))):
+        _check_magnitudes(what, part)
+
+
+def _numbers(value: Any) -> list[float]:
+    """The real numbers in a value, a tuple of them or a tuple of tuples."""
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        return [float(value)]
+    if isinstance(value, tuple | list):
+        return [v for item in value for v in _numbers(item)]
+    return []
+
+
+def _check_magnitudes(what: str, part: Any) -> None:
+    """Refuse a path's or an obstacle's coordinate beyond MAX_MAGNITUDE, as the options
+    are refused: distances to it would overflow the flight."""
+    for f in fields(part):
+        for v in _numbers(getattr(part, f.name)):
+            if math.isfinite(v) and abs(v) > MAX_MAGNITUDE:
+                raise ValueError(
+                    f"{what}.{f.name}: got {v:g}, must be at most {MAX_MAGNITUDE:g} in magnitude "
+                    "(larger values overflow the simulation)"
+                )
 
 
 def parse_failures(text: str) -> tuple[tuple[int, int], ...]:
@@ -430,6 +457,12 @@ def fail_informed(
         raise ValueError(
             f"fail_informed_at: got {step}, must be from 0 to max_steps ({scenario.max_steps})"
         )
+    for drone, at in scenario.failures:
+        if drone < params.informed:  # (said here: "listed twice" would name one list)
+            raise ValueError(
+                f"fail_informed_at: got {step}, but failures already has informed drone {drone} "
+                f"fail at step {at}; give each drone's failure once"
+            )
     return (*scenario.failures, *((d, step) for d in range(params.informed)))
 
 
@@ -473,6 +506,22 @@ START_SIDE_3D = 1.7
 ALTITUDE = 5.0
 
 
+# Beyond 2^53 in magnitude neighbouring floats are 2 apart or more: the default
+# scenarios' start cube of side 1.7 around the altitude would round to a point.
+MAX_ALTITUDE = 2.0**53
+
+
+def check_altitude(altitude: Any) -> None:
+    """Refuse an altitude that is no number, or one too large for a start cube around it."""
+    check_real("altitude", altitude)
+    if abs(altitude) >= MAX_ALTITUDE:
+        raise ValueError(
+            f"altitude: got {altitude:g}, must be less than 2^53 = {MAX_ALTITUDE:.5g} in "
+            f"magnitude (beyond it the flock's start cube of side {START_SIDE_3D:g} rounds to a "
+            "point)"
+        )
+
+
 def navigation_scenario(dim: int = 2, altitude: float = ALTITUDE) -> Scenario:
     """Figure 9: one lap of the 20 x 10 rectangle, uniform start headings.
 
@@ -481,6 +530,7 @@ def navigation_scenario(dim: int = 2, altitude: float = ALTITUDE) -> Scenario:
     headings uniform on the sphere.
     """
     check_dim(dim)
+    check_altitude(altitude)
     if dim == 3:
         path = rectangle3d(altitude=altitude)
         start = path.points[0]
@@ -499,7 +549,7 @@ def avoidance_scenario(dim: int = 2, altitude: float = ALTITUDE) -> Scenario:
     at its corner.
     """
     check_dim(dim)
-    check_real("altitude", altitude)
+    check_altitude(altitude)
     if dim == 3:
         h = START_SIDE_3D / 2
         return Scenario(
@@ -1308,17 +1358,31 @@ def check_flights_memory(
     steps = run.max_steps
     record_every = run.record_every
     frames = steps // record_every + 1 if record_every else 0
-    per_step = 40.0 + 8.0 * len(scenario.obstacles) + (16.0 if run.record_series else 0.0)
+    # A step's measures: the layer counts (H + 1), waypoint, cross-track, the
+    # distance to each obstacle, Deg and phi, the radio's two counts and the
+    # swarm metrics' three values.
+    per_step = (
+        8.0 * (params.hops + 1) + 16.0 + 8.0 * len(scenario.obstacles)
+        + (16.0 if run.record_series else 0.0) + (16.0 if params.radio else 0.0)
+        + (24.0 if scenario.swarm_metrics else 0.0)
+    )  # fmt: skip
     series = (steps + 1) * per_step
+    # The radio's ring of the last delay + 1 steps' broadcasts: per drone and
+    # slot the sent position and heading (3 + 3 floats in 3D), a flag and the
+    # relay rounds' H hops.
+    ring = (params.delay + 1) * (49.0 + 8.0 * params.hops) if params.radio else 0.0
     reach = max(params.radius, params.alignment_radius, params.r_att, scenario.safety)
     needed = run_bytes(
         n, trials, (os.cpu_count() or 1) if workers is None else workers,
-        kept_per_trial=40.0 * n + series, working_per_drone=FLIGHT_BYTES_PER_DRONE,
-        cells=grid_cells(n, params.space.kernel, reach), frames=frames, dim=params.dim,
+        kept_per_trial=40.0 * n + series, working_per_drone=FLIGHT_BYTES_PER_DRONE + ring,
+        cells=grid_cells(n, params.space.kernel, reach, params.dim), frames=frames,
+        dim=params.dim,
     )  # fmt: skip
     what = f"{trials} flight{'s' if trials > 1 else ''} of {n} drones over {steps} steps"
     if frames:
         what += f" recorded every {record_every}"
+    if params.radio and params.delay:
+        what += f" with messages delayed {params.delay} steps"
     check_memory(what, needed)
 
 
@@ -1332,11 +1396,16 @@ def run_flights(
     record_every: int = 0,
     progress: Callable[[int], None] | None = None,
     run: RunParams | None = None,
+    done: Callable[[FlightResult], None] | None = None,
 ) -> Flights:
     """``trials`` independent flights on ``workers`` threads; identical whatever ``workers``.
 
     ``run`` is each flight's run control (default: the scenario's);
     ``record_every > 0`` alone keeps snapshots (see :func:`run_flight`).
+    ``done(result)``, if given, receives each flight as soon as it has
+    finished (from the thread that flew it), so that a caller can keep the
+    finished ones if the batch is stopped: flights start in trial order, and
+    those under way when it stops still finish.
     """
     check_int("seed", seed, minimum=0)
     scenario = navigation_scenario(params.dim) if scenario is None else scenario
@@ -1345,10 +1414,12 @@ def run_flights(
     check_int("trials", trials, minimum=1)
     check_flights_memory(params, scenario, trials, workers, control)
     begin = time.perf_counter()
-    results = map_trials(
-        lambda i: run_flight(params, scenario, seed=seed, trial=i, run=control),
-        trials,
-        workers,
-        progress,
-    )
+
+    def one(i: int) -> FlightResult:
+        result = run_flight(params, scenario, seed=seed, trial=i, run=control)
+        if done is not None:
+            done(result)
+        return result
+
+    results = map_trials(one, trials, workers, progress)
     return Flights(params, scenario, seed, tuple(results), time.perf_counter() - begin)

@@ -79,9 +79,12 @@ class Option:
         return None
 
     def shown_default(self) -> str | None:
-        """The default as the help shows it, or None where the help shows none."""
+        """The default as the help shows it, or None where the help shows none (a flag
+        shows ``off``)."""
         if self.shown is not None:
             return self.shown
+        if self.is_flag:
+            return "off"
         value = self.value()
         return None if value is None else format_default(value)
 
@@ -464,6 +467,8 @@ OPTIONS: tuple[Option, ...] = (
     Option("config", Path, "TOML file of the same options (underscored keys)", _A, "config",
            role=OUTPUT),
     Option("config", Path, "TOML file of the same options", FLIGHTS, "config", role=OUTPUT),
+    Option("config", Path, "TOML file of the same options (underscored keys; one noise and one "
+           "density, as a sweep point has)", _O, "config", role=OUTPUT),
     Option("out", Path, "Result folder", ("reproduce",), "write_outcome(folder)",
            _constant(Path("results")), role=OUTPUT),
     Option("out", Path, "Result folder (resumes when rerun)", ("sweep",), "sweep(out)",

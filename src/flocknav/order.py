@@ -30,7 +30,15 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from flocknav.params import MAX_INT, AlignmentParams, RunParams, check_int, check_real, columns
+from flocknav.params import (
+    MAX_INT,
+    MAX_MAGNITUDE,
+    AlignmentParams,
+    RunParams,
+    check_int,
+    check_real,
+    columns,
+)
 from flocknav.simulate import advance, map_trials, trial_seed
 from flocknav.state import initial_state
 
@@ -241,7 +249,7 @@ def grid_points(
     boxes = [params.box]
     if densities is not None:
         boxes = [box_at(params.agents, density, params.dim)
-                 for density in _values("density", densities)]  # fmt: skip
+                 for density in _values("density", densities, positive=True)]  # fmt: skip
     return [replace(params, noise=eta, box=box) for box in boxes for eta in etas]
 
 
@@ -252,11 +260,19 @@ def box_at(agents: int, density: float, dim: int = 2) -> float:
     (:func:`flocknav.box_for_density` rounds it to the paper's sizes.)
     """
     check_real("density", density, gt=0.0)
-    return math.sqrt(agents / density) if dim == 2 else (agents / density) ** (1.0 / 3.0)
+    side = math.sqrt(agents / density) if dim == 2 else (agents / density) ** (1.0 / 3.0)
+    if not 0.0 < side <= MAX_MAGNITUDE:
+        formula = "sqrt(N / density)" if dim == 2 else "(N / density)^(1/3)"
+        raise ValueError(
+            f"density: got {density!r}, which makes the box side {formula} = {side:g} "
+            f"(N = {agents}); it must come out in (0, {MAX_MAGNITUDE:g}]"
+        )
+    return side
 
 
-def _values(name: str, values: Any) -> list[float]:
-    """Distinct real numbers >= 0 from a sequence, an iterator or an array, refused in one line."""
+def _values(name: str, values: Any, positive: bool = False) -> list[float]:
+    """Distinct real numbers >= 0 (``positive``: > 0) from a sequence, an iterator or an
+    array, refused in one line."""
     try:
         out = [float(v) for v in np.atleast_1d(np.asarray(list(values), dtype=float))]
     except (TypeError, ValueError):
@@ -264,7 +280,10 @@ def _values(name: str, values: Any) -> list[float]:
     if not out:
         raise ValueError(f"{name}: got no values, need >= 1")
     for v in out:
-        check_real(name, v, ge=0.0)
+        if positive:
+            check_real(name, v, gt=0.0)
+        else:
+            check_real(name, v, ge=0.0)
     repeated = sorted({v for v in out if out.count(v) > 1})
     if repeated:
         raise ValueError(f"{name}: got {repeated[0]:g} more than once; each value must be new")

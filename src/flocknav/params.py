@@ -24,7 +24,7 @@ import re
 from dataclasses import dataclass, fields
 from typing import Any
 
-from flocknav.space import Box
+from flocknav.space import Box, heading_vector
 
 MODELS = ("vem", "vem-alpha", "wvem")
 UPDATES = ("synchronous", "sequential")
@@ -519,9 +519,7 @@ class AlignmentParams:
     def heading_vector(self) -> tuple[float, float, float]:
         """The alpha drones' demanded heading in 3D: ``(cos el cos az, cos el sin az, sin el)``
         with az = ``reference`` and el = ``elevation``."""
-        ce = math.cos(self.elevation)
-        return (ce * math.cos(self.reference), ce * math.sin(self.reference),
-                math.sin(self.elevation))  # fmt: skip
+        return heading_vector(self.reference, self.elevation)
 
 
 @dataclass(frozen=True)

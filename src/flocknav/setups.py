@@ -140,9 +140,11 @@ def _flight(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
     check_dim(dim)
     altitude = values.pop("altitude", None)
     if altitude is not None:
-        check_real("altitude", altitude)
+        from flocknav.navigation import check_altitude
+
         if dim != 3:
             raise ValueError(f"altitude: got {altitude!r}, only 3D flights have one (use dim 3)")
+        check_altitude(altitude)
     height = {} if altitude is None else {"altitude": altitude}
     if kind == "navigate":
         from flocknav.scenarios.paths import rectangle, rectangle3d
@@ -163,6 +165,12 @@ def _flight(kind: str, values: dict[str, Any]) -> tuple[Any, Any]:
             given.get(k, options.default("avoid", k))
             for k in ("wall", "detection", "avoid_heading")
         )
+        region = avoidance_scenario(dim, **height).start_region
+        if x < region[dim]:  # (refused under its own name, not as the start region's)
+            raise ValueError(
+                f"wall: got {x!r}, must be at x >= {region[dim]:g}: the flock starts in x from "
+                f"{region[0]:g} to {region[dim]:g}, on the free side of the wall"
+            )
         if dim == 3:  # the wall as a vertical half-space; the heading an azimuth
             aim = (math.cos(heading), math.sin(heading), 0.0)
             obstacle3 = wall3d(x, detection=detection, heading=aim)

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flocknav.files import atomic
+from flocknav.space import heading_vector
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -47,6 +48,9 @@ VARIABLES_3D = ("z", "elevation", "ex", "ey", "ez")
 # How far a 3D file's ex, ey, ez may be from a unit vector, and from the vector
 # of its azimuth and elevation.
 UNIT_TOLERANCE = 1e-6
+# No run's drone goes farther than this (starts and speeds are at most 1e100,
+# steps at most 2^63), and the figures' squared distances stay finite below it.
+MAX_POSITION = 1e150
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,8 +236,10 @@ class Trajectory:
         path = Path(path)
         if path.suffix.lower() != ".nc":
             raise ValueError(f"record: got {str(path)!r}, must end in .nc (netCDF)")
+        data = self.to_xarray()
+        check_disk_space("record", path, data.nbytes)
         with atomic(path) as tmp:
-            self.to_xarray().to_netcdf(tmp, engine="h5netcdf")
+            data.to_netcdf(tmp, engine="h5netcdf")
         return path
 
     @classmethod
@@ -300,7 +306,7 @@ class Trajectory:
             if demanded is None:
                 return None
             az, el = demanded, float(self.params.get("elevation", 0.0))
-        return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        return np.array(heading_vector(az, el))
 
 
 def consistency_series(traj: Trajectory, trial: int = 0) -> np.ndarray:
@@ -353,6 +359,37 @@ _JSON: dict[str, tuple[Callable[[Any], bool], str]] = {
 _NEWER_FIELDS = ("hops", "hop_weights", "dim", "elevation")
 
 
+def recording_bytes(trials: int, frames: int, drones: int, dim: int = 2) -> float:
+    """The data of a recording of ``trials`` x ``frames`` snapshots of ``drones`` (what
+    ``to_xarray().nbytes`` gives): per drone and snapshot x, y, heading (3D: also z,
+    elevation, ex, ey, ez) in float64, the layer and the flags; the coordinates, each
+    trial's last step and a flight's ``following``."""
+    per = (3 if dim == 2 else 8) * 8.0 + 2.0
+    return (
+        trials * frames * drones * per + 8.0 * (trials + frames + drones) + trials * (8.0 + drones)
+    )
+
+
+def check_disk_space(option: str, path: Path, data_bytes: float) -> None:
+    """Refuse to write ``data_bytes`` (and a margin for the file's own structure) to
+    ``path`` when its disk has less free: a netCDF writer that runs out of space part-way
+    can crash the process, and would lose the file anyway."""
+    import shutil
+
+    from flocknav.resources import size_text
+
+    needed = 1.05 * data_bytes + (1 << 16)  # (HDF5's own structure: some 20 kB, 4 %)
+    above = path.absolute().parent
+    while not above.exists():
+        above = above.parent
+    free = shutil.disk_usage(above).free
+    if needed > free:
+        raise ValueError(
+            f"{option}: cannot write {str(path)!r}: it needs about {size_text(needed)}, and only "
+            f"{size_text(free)} are free on the disk of {str(above)!r}"
+        )
+
+
 def _one_line(exc: BaseException) -> str:
     """An exception's message on one line (a KeyError's without its quotes)."""
     text = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
@@ -383,7 +420,8 @@ def _load(path: Path) -> xr.Dataset:
 
     name = repr(str(path))
     if not path.is_file():
-        raise ValueError(f"trajectory: no file {name}")
+        kind = " (a folder)" if path.is_dir() else " (not a regular file)" if path.exists() else ""
+        raise ValueError(f"trajectory: no file {name}{kind}")
     try:
         with path.open("rb") as fh:
             head = fh.read(4)
@@ -501,6 +539,13 @@ def _parse(ds: xr.Dataset, name: str) -> dict[str, Any]:
         params = _build(config["params"], FlockingParams, "config params", damaged)
         scenario = config["scenario"]
         _check_keys(scenario, tuple(f.name for f in fields(Scenario)), "config scenario", damaged)
+        if not isinstance(scenario["path"], dict):
+            raise damaged(f"config scenario: path: got {_show(scenario['path'])}, must be a JSON "
+                          "object")  # fmt: skip
+        obstacles = scenario.get("obstacles", [])
+        if not isinstance(obstacles, list) or not all(isinstance(o, dict) for o in obstacles):
+            raise damaged(f"config scenario: obstacles: got {_show(obstacles)}, must be a list of "
+                          "JSON objects")  # fmt: skip
         try:
             built = scenario_from_dict(scenario)
         except Exception as exc:  # anything the scenario's classes refuse
@@ -548,6 +593,15 @@ def _parse(ds: xr.Dataset, name: str) -> dict[str, Any]:
             f"{listed} of drone {d} at trial {trials[t]} step {steps[s]} must be all "
             "finite (a snapshot) or all NaN (padding)"
         )
+    for var in ("x", "y", "z") if three_d else ("x", "y"):
+        big = finite & (np.abs(np.where(finite, floats[var], 0.0)) > MAX_POSITION)
+        if big.any():
+            t, s, d = np.argwhere(big)[0]
+            raise damaged(
+                f"variable {var}: got {floats[var][t, s, d]:g} for drone {d} at trial "
+                f"{trials[t]} step {steps[s]}, must be at most {MAX_POSITION:g} in magnitude "
+                "(no run goes that far)"
+            )
     if three_d:
         _check_unit(floats, trials, steps, damaged)
     shot = np.all(finite, axis=2)
@@ -649,7 +703,7 @@ def _check_unit(
             f"variable elevation: got {_show(el[t, s, d])} for drone {d} at trial {trials[t]} "
             f"step {steps[s]}, must be from -pi/2 to pi/2"
         )
-    angles = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
+    angles = heading_vector(az, el)
     apart = np.where(shot, np.abs(angles - e).max(axis=-1, initial=0.0), 0.0)
     if (apart > UNIT_TOLERANCE).any():
         t, s, d = np.argwhere(apart > UNIT_TOLERANCE)[0]

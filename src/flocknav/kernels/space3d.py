@@ -20,9 +20,10 @@ each axis) or in open space, with headings as unit vectors. Every step:
    ``[cos(eta/2), 1]`` for the angular noise, ``[-1, 1]`` when ``eta >= 2
    pi`` or for the vectorial models' xi), then the azimuth ``phi`` on
    ``[0, 2 pi)``. None when eta = 0;
-6. **velocity**: ``w_i = sum_j k_layer(j) e_j`` over the neighbours (27
-   cells around the drone's, gathered once a cell into one contiguous
-   buffer); the noise-free heading ``u = w_i / |w_i|`` (the old heading
+6. **velocity**: ``w_i = sum_j k_layer(j) e_j`` over the neighbours (the 27
+   cells around the drone's: three contiguous ranges of a slab, which holds the
+   drones of three layers of cells, copied once a layer: :func:`fill_slab3`);
+   the noise-free heading ``u = w_i / |w_i|`` (the old heading
    when ``w_i = 0``). Angular noise: ``e = sqrt(1 - c^2) (cos(phi) t1 +
    sin(phi) t2) + c u`` with ``(t1, t2, u)`` the orthonormal basis of
    :func:`basis` (Duff et al. 2017). Vectorial: ``normalise(m + eta xi)``,
@@ -31,6 +32,10 @@ each axis) or in open space, with headings as unit vectors. Every step:
    sin(phi), c)``; a zero sum keeps ``u``. Alpha drones fly their demanded
    heading with the same kind of noise;
 7. **move**: ``x += v0 e``, wrapped into the cube.
+
+The 3D flights' loop (:func:`fly3`, below) shares stages 1 and 3 to 5 with it
+(:func:`sort_cells3`, :func:`measure3`, :func:`patience3`, :func:`draw_noise3`),
+and the slabs of stage 6 (:func:`flight_sums3`).
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ from flocknav.kernels.grid import (
     wrap_coordinate,
 )
 from flocknav.kernels.radio import _chain, _gaussians, _range_limit, _uniform
+from flocknav.kernels.stages import place_by_cell
 
 ANGULAR = 0
 VECTORIAL = 1
@@ -113,17 +119,81 @@ def resort3(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
         c = (cz * my + cy) * mx + cx
         cell[i] = c
         start[c + 1] += 1
-    for c in range(ncell):
-        start[c + 1] += start[c]
-    fill = start[:ncell].copy()
-    for i in range(n):
-        c = cell[i]
-        q = fill[c]
-        fill[c] = q + 1
-        for row in range(NROW):
-            s_to[row, q] = s[row, i]
-        alpha_to[q] = alpha[i]
-        ids_to[q] = ids[i]
+    place_by_cell(s, alpha, ids, cell, start, ncell, s_to, alpha_to, ids_to)
+
+
+@njit(cache=True, nogil=True)
+def sort_cells3(state, spare, box, cell_min, cell, start):
+    """Stage 1 of both 3D loops: the grid of cubes of side >= ``cell_min`` for the state,
+    and the state counting-sorted by cell (:func:`resort3`).
+
+    ``state`` and ``spare`` are ``(s, alpha, ids)`` (the sorted state, its flags and
+    labels) and the buffers of the same shapes. Returns ``(grid, brute, start, state,
+    spare)``: state and spare swapped after a sort, unsorted when ``brute`` (a periodic
+    cube of fewer than 3 cells a side); ``start`` (the cells' first sorted positions)
+    grown when it was too short.
+    """
+    grid = grid_shape3(state[0], box, cell_min)
+    brute = is_small_box(grid[0], box)
+    if brute:
+        return grid, brute, start, state, spare
+    ncell = grid[0] * grid[1] * grid[2]
+    if start.shape[0] < ncell + 1:
+        start = np.empty(ncell + 1, np.int64)
+    resort3(state[0], state[1], state[2], grid, cell, start, spare[0], spare[1], spare[2])
+    return grid, brute, start, spare, state
+
+
+@njit(cache=True, nogil=True)
+def measure3(s, alpha, n_alpha, reference, threshold, k, max_steps, deg_out, phi_out):
+    """Deg and phi of step k (:func:`deg_phi3`) where they are needed: for the stopping
+    rule (``threshold`` not NaN: a Deg below it may be a bound) or recorded (``deg_out``,
+    ``phi_out`` not empty: into row k, Deg exactly). Returns Deg (0 when not needed)."""
+    stop_on_deg = not math.isnan(threshold)
+    record_deg = deg_out.shape[0] > 0
+    record_phi = phi_out.shape[0] > 0
+    if not (stop_on_deg or record_deg or record_phi):
+        return 0.0
+    exact = record_deg or k >= max_steps
+    deg, phi = deg_phi3(s, alpha, n_alpha, reference, threshold if stop_on_deg else 2.0, exact)
+    if record_deg:
+        deg_out[k] = deg
+    if record_phi:
+        phi_out[k] = phi
+    return deg
+
+
+@njit(cache=True, nogil=True)
+def patience3(deg, threshold, patience, k, streak, k_first):
+    """Eq. 23 with patience: the run of steps with ``Deg >= threshold`` after step k.
+
+    Returns ``(streak, k_first, stopped)``: the run's length and first step, and whether
+    it has lasted ``patience`` steps (then k_con is ``k_first``).
+    """
+    if deg < threshold:
+        return 0, k_first, False
+    if streak == 0:
+        k_first = k
+    return streak + 1, k_first, streak + 1 >= patience
+
+
+@njit(cache=True, nogil=True)
+def draw_noise3(rng, c_lo, ids, draws, drawn):
+    """The noise of a step: for each drone in label order, ``c`` uniform on ``[c_lo, 1]``
+    (the cosine of the polar angle), then the azimuth uniform on ``[0, 2 pi)``.
+
+    Into ``draws`` (N, 2) by label, then ``drawn`` (N, 2) by sorted position (``ids``: the
+    labels): the move reads them in its order, where a read by label (a random access in
+    a large flock) would wait on memory inside the move's long arithmetic (28 ns a drone
+    at N = 100,000); here the reads are independent and overlap.
+    """
+    for i in range(draws.shape[0]):
+        draws[i, 0] = rng.uniform(c_lo, 1.0)
+        draws[i, 1] = rng.uniform(0.0, _TWO_PI)
+    for p in range(ids.shape[0]):
+        i = ids[p]
+        drawn[p, 0] = draws[i, 0]
+        drawn[p, 1] = draws[i, 1]
 
 
 @njit(cache=True, nogil=True)
@@ -232,28 +302,32 @@ def layers3(s, alpha, layer, box, radius, hops, grid, start, brute, runs, queue)
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"})
-def _sums1(bx, by, bz, bu, bv, bw, xi, yi, zi, r2):
-    """Weighted heading sums over candidates ``b*`` (only the summation order relaxed)."""
+def _sums1(bx, by, bz, bu, bv, bw, t0, t8, xi, yi, zi, r2):
+    """Weighted heading sums over candidates ``b*[t0:t8]`` (only the summation order relaxed).
+
+    As the 2D engine's passes: whole buffers and a range (a slice made for a call costs
+    numba two atomic reference counts), indexed unsigned (no check for negative indices
+    that would turn the loads into gathers), and no call inside.
+    """
     a = 0.0
     b = 0.0
     c = 0.0
-    for t in range(bx.shape[0]):
+    u0 = np.uint64(t0)
+    for k in range(t8 - t0):
+        t = u0 + np.uint64(k)
         dx = bx[t] - xi
         dy = by[t] - yi
         dz = bz[t] - zi
-        u = bu[t]
-        v = bv[t]
-        w = bw[t]
         d2 = dx * dx + dy * dy + dz * dz
         seen = (d2 <= r2) & (d2 > 0.0)
-        a += u if seen else 0.0
-        b += v if seen else 0.0
-        c += w if seen else 0.0
+        a += bu[t] if seen else 0.0
+        b += bv[t] if seen else 0.0
+        c += bw[t] if seen else 0.0
     return a, b, c
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"})
-def _sums2(bx, by, bz, bu, bv, bw, xi, yi, zi, xj, yj, zj, r2):
+def _sums2(bx, by, bz, bu, bv, bw, t0, t8, xi, yi, zi, xj, yj, zj, r2):
     """:func:`_sums1` for two drones at once: every candidate is loaded once."""
     ai = 0.0
     bi = 0.0
@@ -261,7 +335,9 @@ def _sums2(bx, by, bz, bu, bv, bw, xi, yi, zi, xj, yj, zj, r2):
     aj = 0.0
     bj = 0.0
     cj = 0.0
-    for t in range(bx.shape[0]):
+    u0 = np.uint64(t0)
+    for k in range(t8 - t0):
+        t = u0 + np.uint64(k)
         ex = bx[t]
         ey = by[t]
         ez = bz[t]
@@ -288,9 +364,11 @@ def _sums2(bx, by, bz, bu, bv, bw, xi, yi, zi, xj, yj, zj, r2):
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"})
-def _weight_sum(bx, by, bz, bk, xi, yi, zi, r2):
+def _weight_sum(bx, by, bz, bk, t0, t8, xi, yi, zi, r2):
     total = 0.0
-    for t in range(bx.shape[0]):
+    u0 = np.uint64(t0)
+    for k in range(t8 - t0):
+        t = u0 + np.uint64(k)
         dx = bx[t] - xi
         dy = by[t] - yi
         dz = bz[t] - zi
@@ -300,64 +378,135 @@ def _weight_sum(bx, by, bz, bk, xi, yi, zi, r2):
 
 
 @njit(cache=True, nogil=True)
-def _fill_band3(cy, cz, grid, box, start, src, band, col, rows, shy, shz):
-    """Copy the drones of the 3 x 3 rows of cells (along x) around row (cy, cz), shifted
-    next to it, into ``band``: ordered by column, with the periodic images of the last and
-    first columns before and after, so that the 27-cell block of cell cx is the one
-    contiguous range ``col[cx]:col[cx + 3]``; ``PAD`` far-away weightless entries follow.
+def slab_entries3(grid, box, start):
+    """The most entries a slab of :func:`fill_slab3` needs, its padding included."""
+    mx, my, mz = grid
+    # Each layer's drones as a slab holds them: with the periodic images of its first
+    # and last rows and columns.
+    per_layer = np.zeros(mz, np.int64)
+    for cz in range(mz):
+        base = cz * my * mx
+        if start[base] == start[base + my * mx]:
+            continue
+        count = 0
+        for ey in range(my + 2):
+            ry, _ = wrap_cell(ey - 1, my, box)
+            if ry < 0:
+                continue
+            row = base + ry * mx
+            count += start[row + mx] - start[row]
+            if box > 0.0:
+                count += start[row + 1] - start[row] + start[row + mx] - start[row + mx - 1]
+        per_layer[cz] = count
+    most = 0
+    for cz in range(mz):
+        entries = 0
+        for dz in range(-1, 2):
+            rz, _ = wrap_cell(cz + dz, mz, box)
+            if rz >= 0:
+                entries += per_layer[rz]
+        most = max(most, entries)
+    return most + (my + 3) * PAD
+
+
+@njit(cache=True, nogil=True)
+def fill_slab3(cz, grid, box, start, src, band, col):
+    """Copy the drones of layers cz - 1, cz, cz + 1, shifted next to layer cz, into ``band``.
+
+    The slab is ordered by row, then column, then layer: for each row ``ey = 0 .. my + 1``
+    (row ``ey - 1``; in the periodic cube rows -1 and my are the images of the last and
+    first rows) and each column ``ex = 0 .. mx + 1`` (likewise), the column's cells of the
+    three layers; every row is followed by ``PAD`` far-away weightless entries.
+    ``col[ey * (mx + 3) + ex]`` is where a column starts (``ex = mx + 2``: the row's end).
+    The 27-cell block of cell ``(cx, cy, cz)`` is then the three ranges ``col[e * (mx + 3)
+    + cx] : col[e * (mx + 3) + cx + 3]``, ``e = cy .. cy + 2``, and each drone is copied
+    into 3 slabs (a band of 3 x 3 rows for each row of cells, one range a block, copies
+    it into 9: 2.7 times the copying, for a third of the ranges).
 
     ``src`` is ``(x, y, z, wv, wk)`` by sorted position (wv: (3, N) weighted headings; wk:
     the weights, copied only when not empty) and ``band`` the buffers ``(bx, by, bz, bu,
-    bv, bw, bk)``. Returns the band's length.
+    bv, bw, bk)`` (:func:`slab_entries3` long). Returns the slab's length.
     """
     mx, my, mz = grid
     x, y, z, wv, wk = src
     bx, by, bz, bu, bv, bw, bk = band
+    wu_ = wv[0]
+    wv_ = wv[1]
+    ww_ = wv[2]
     weighted = wk.shape[0] > 0
-    nrow = 0
+    layers = np.empty(3, np.int64)
+    shz = np.empty(3)
+    nz = 0
     for dz in range(-1, 2):
         rz, oz = wrap_cell(cz + dz, mz, box)
         if rz < 0:
             continue
-        for dy in range(-1, 2):
-            ry, oy = wrap_cell(cy + dy, my, box)
-            if ry < 0:
-                continue
-            rows[nrow] = (rz * my + ry) * mx
-            shy[nrow] = oy
-            shz[nrow] = oz
-            nrow += 1
+        layers[nz] = rz * my * mx
+        shz[nz] = oz
+        nz += 1
+    w = mx + 3
     nb = 0
-    for e in range(mx + 2):
-        col[e] = nb
-        cx, ox = wrap_cell(e - 1, mx, box)
-        if cx < 0:
+    for ey in range(my + 2):
+        ry, oy = wrap_cell(ey - 1, my, box)
+        if ry < 0:
+            col[ey * w : ey * w + w] = nb
             continue
-        for k in range(nrow):
-            c = rows[k] + cx
-            oy = shy[k]
-            oz = shz[k]
-            for q in range(start[c], start[c + 1]):
-                bx[nb] = x[q] + ox
-                by[nb] = y[q] + oy
-                bz[nb] = z[q] + oz
-                bu[nb] = wv[0, q]
-                bv[nb] = wv[1, q]
-                bw[nb] = wv[2, q]
-                if weighted:
-                    bk[nb] = wk[q]
-                nb += 1
-    col[mx + 2] = nb
-    for t in range(nb, nb + PAD):
-        bx[t] = np.inf
-        by[t] = np.inf
-        bz[t] = np.inf
-        bu[t] = 0.0
-        bv[t] = 0.0
-        bw[t] = 0.0
-        if weighted:
-            bk[t] = 0.0
+        for ex in range(mx + 2):
+            col[ey * w + ex] = nb
+            cx, ox = wrap_cell(ex - 1, mx, box)
+            if cx < 0:
+                continue
+            for k in range(nz):
+                c = layers[k] + ry * mx + cx
+                oz = shz[k]
+                q0 = start[c]
+                for j in range(start[c + 1] - q0):
+                    q = q0 + j
+                    t = nb + j
+                    bx[t] = x[q] + ox
+                    by[t] = y[q] + oy
+                    bz[t] = z[q] + oz
+                    bu[t] = wu_[q]
+                    bv[t] = wv_[q]
+                    bw[t] = ww_[q]
+                    if weighted:
+                        bk[t] = wk[q]
+                nb += start[c + 1] - q0
+        col[ey * w + mx + 2] = nb
+        for t in range(nb, nb + PAD):
+            bx[t] = np.inf
+            by[t] = np.inf
+            bz[t] = np.inf
+            bu[t] = 0.0
+            bv[t] = 0.0
+            bw[t] = 0.0
+            if weighted:
+                bk[t] = 0.0
+        nb += PAD
     return nb
+
+
+@njit(cache=True, nogil=True)
+def block_ranges3(col, w, cx, cy):
+    """The three ranges ``(a0, a8, b0, b8, c0, c8)`` of cell (cx, cy)'s block in a slab.
+
+    Each rounded up to a multiple of 8: the extra entries are two columns away (never
+    neighbours) or the row's far-away padding.
+    """
+    a0 = col[cy * w + cx]
+    b0 = col[(cy + 1) * w + cx]
+    c0 = col[(cy + 2) * w + cx]
+    a8 = a0 + (col[cy * w + cx + 3] - a0 + 7) // 8 * 8
+    b8 = b0 + (col[(cy + 1) * w + cx + 3] - b0 + 7) // 8 * 8
+    c8 = c0 + (col[(cy + 2) * w + cx + 3] - c0 + 7) // 8 * 8
+    return a0, a8, b0, b8, c0, c8
+
+
+@njit(cache=True, nogil=True)
+def slab_buffers3(size, weighted):
+    """The buffers ``(bx, by, bz, bu, bv, bw, bk)`` of a slab of ``size`` entries."""
+    return (np.empty(size), np.empty(size), np.empty(size), np.empty(size), np.empty(size),
+            np.empty(size), np.empty(size if weighted else 0))  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -365,9 +514,9 @@ def heading_sums3(s, wv, wk, box, radius, grid, start, brute, out, out_w):
     """``w_i`` (into ``out``, (3, N)) and, when ``wk`` is not empty, ``W_i`` (``out_w``).
 
     ``wv`` (3, N): the weighted unit headings by sorted position; ``wk``: the
-    weights. The candidates of a cell's 27-cell block are gathered once into
-    contiguous buffers (padded with far-away weightless entries up to a
-    multiple of 8), and every drone of the cell is summed over them.
+    weights. Layer by layer, the drones of the layer and of the two next to it are
+    copied once into a slab (:func:`fill_slab3`), where a cell's 27-cell block is three
+    contiguous ranges, and every drone of the cell is summed over them (two at a time).
     """
     n = s.shape[1]
     x = s[X]
@@ -399,58 +548,55 @@ def heading_sums3(s, wv, wk, box, radius, grid, start, brute, out, out_w):
                 out_w[p] = ws
         return
     mx, my, mz = grid[0], grid[1], grid[2]
-    # A band: the drones of the 3 x 3 rows of cells (along x) around row (cy, cz),
-    # ordered by column, with the periodic images of the last and first columns
-    # before and after; the 27-cell block of cell cx is then the one contiguous
-    # range col[cx]:col[cx + 3]. Each drone is copied into 9 bands (not 27 blocks).
-    size = 2 * n + 2 * PAD
-    bx = np.empty(size)
-    by = np.empty(size)
-    bz = np.empty(size)
-    bu = np.empty(size)
-    bv = np.empty(size)
-    bw = np.empty(size)
-    bk = np.empty(size if weighted else 0)
-    col = np.empty(mx + 3, np.int64)
-    rows = np.empty(9, np.int64)
-    shy = np.empty(9)
-    shz = np.empty(9)
+    g = (mx, my, mz)
+    band = slab_buffers3(slab_entries3(g, box, start), weighted)
+    bx, by, bz, bu, bv, bw, bk = band
+    w = mx + 3
+    col = np.empty((my + 2) * w, np.int64)
     for cz in range(mz):
+        if start[cz * my * mx] == start[(cz + 1) * my * mx]:
+            continue
+        fill_slab3(cz, g, box, start, (x, y, z, wv, wk), band, col)
         for cy in range(my):
             base = (cz * my + cy) * mx
             if start[base] == start[base + mx]:
                 continue
-            _fill_band3(cy, cz, (mx, my, mz), box, start, (x, y, z, wv, wk),
-                        (bx, by, bz, bu, bv, bw, bk), col, rows, shy, shz)  # fmt: skip
             for cx in range(mx):
                 p0 = start[base + cx]
                 p1 = start[base + cx + 1]
                 if p0 == p1:
                     continue
-                # Rounded up to a multiple of 8: the extra entries are two columns away
-                # (never neighbours) or the far-away padding.
-                t0 = col[cx]
-                t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8
-                kk = bk[t0:t8] if weighted else bk
-                _cell_sums(bx[t0:t8], by[t0:t8], bz[t0:t8], bu[t0:t8], bv[t0:t8], bw[t0:t8], kk,
-                           x, y, z, p0, p1, r2, out, out_w)  # fmt: skip
-
-
-@njit(cache=True, nogil=True)
-def _cell_sums(bx, by, bz, bu, bv, bw, bk, x, y, z, p0, p1, r2, out, out_w):
-    """The sums of drones ``p0:p1`` (one cell) over their block's candidates ``b*``."""
-    weighted = bk.shape[0] > 0
-    p = p0
-    while p + 1 < p1:
-        out[0, p], out[1, p], out[2, p], out[0, p + 1], out[1, p + 1], out[2, p + 1] = _sums2(
-            bx, by, bz, bu, bv, bw, x[p], y[p], z[p], x[p + 1], y[p + 1], z[p + 1], r2
-        )
-        p += 2
-    if p < p1:
-        out[0, p], out[1, p], out[2, p] = _sums1(bx, by, bz, bu, bv, bw, x[p], y[p], z[p], r2)
-    if weighted:
-        for p in range(p0, p1):
-            out_w[p] = _weight_sum(bx, by, bz, bk, x[p], y[p], z[p], r2)
+                a0, a8, b0, b8, c0, c8 = block_ranges3(col, w, cx, cy)
+                p = p0
+                while p + 1 < p1:
+                    xi, yi, zi, xj, yj, zj = x[p], y[p], z[p], x[p + 1], y[p + 1], z[p + 1]
+                    a1, b1, c1, d1, e1, f1 = _sums2(bx, by, bz, bu, bv, bw, a0, a8, xi, yi, zi,
+                                                    xj, yj, zj, r2)  # fmt: skip
+                    a2, b2, c2, d2, e2, f2 = _sums2(bx, by, bz, bu, bv, bw, b0, b8, xi, yi, zi,
+                                                    xj, yj, zj, r2)  # fmt: skip
+                    a3, b3, c3, d3, e3, f3 = _sums2(bx, by, bz, bu, bv, bw, c0, c8, xi, yi, zi,
+                                                    xj, yj, zj, r2)  # fmt: skip
+                    out[0, p] = a1 + a2 + a3
+                    out[1, p] = b1 + b2 + b3
+                    out[2, p] = c1 + c2 + c3
+                    out[0, p + 1] = d1 + d2 + d3
+                    out[1, p + 1] = e1 + e2 + e3
+                    out[2, p + 1] = f1 + f2 + f3
+                    p += 2
+                if p < p1:
+                    xi, yi, zi = x[p], y[p], z[p]
+                    a1, b1, c1 = _sums1(bx, by, bz, bu, bv, bw, a0, a8, xi, yi, zi, r2)
+                    a2, b2, c2 = _sums1(bx, by, bz, bu, bv, bw, b0, b8, xi, yi, zi, r2)
+                    a3, b3, c3 = _sums1(bx, by, bz, bu, bv, bw, c0, c8, xi, yi, zi, r2)
+                    out[0, p] = a1 + a2 + a3
+                    out[1, p] = b1 + b2 + b3
+                    out[2, p] = c1 + c2 + c3
+                if weighted:
+                    for p in range(p0, p1):
+                        xi, yi, zi = x[p], y[p], z[p]
+                        wa = _weight_sum(bx, by, bz, bk, a0, a8, xi, yi, zi, r2)
+                        wb = _weight_sum(bx, by, bz, bk, b0, b8, xi, yi, zi, r2)
+                        out_w[p] = wa + wb + _weight_sum(bx, by, bz, bk, c0, c8, xi, yi, zi, r2)
 
 
 @njit(cache=True, nogil=True)
@@ -596,9 +742,7 @@ def run3(drones, model, control, rng, measures, snapshots):
             st[3 + a, i] = e_in[i, a]
     kn = alpha_in.copy()
     ids = np.arange(n)
-    st_to = np.empty_like(st)
-    kn_to = np.empty_like(kn)
-    ids_to = np.empty_like(ids)
+    spare = (np.empty_like(st), np.empty_like(kn), np.empty_like(ids))
     cell = np.empty(n, np.int64)
     start = np.empty(2, np.int64)
     runs = (np.empty(27, np.int64), np.empty(27, np.int64), np.empty((27, 3)))
@@ -611,10 +755,9 @@ def run3(drones, model, control, rng, measures, snapshots):
     out_w = np.empty(n if vectorial else 0)
     noisy = noise > 0.0
     draws = np.zeros((n, 2))
+    drawn = np.zeros((n, 2))  # the draws by sorted position
     c_lo = -1.0 if vectorial or noise >= _TWO_PI else math.cos(0.5 * noise)
     stop_on_deg = not math.isnan(threshold)
-    record_deg = deg_out.shape[0] > 0
-    record_phi = phi_out.shape[0] > 0
     w3 = np.empty(3)
     e3 = np.empty(3)
     streak = 0
@@ -623,28 +766,12 @@ def run3(drones, model, control, rng, measures, snapshots):
     k = 0
     while True:
         # 1. Cells.
-        grid = grid_shape3(st, box, radius)
-        brute = is_small_box(grid[0], box)
-        if not brute:
-            ncell = grid[0] * grid[1] * grid[2]
-            if start.shape[0] < ncell + 1:
-                start = np.empty(ncell + 1, np.int64)
-            resort3(st, kn, ids, grid, cell, start, st_to, kn_to, ids_to)
-            st, st_to = st_to, st
-            kn, kn_to = kn_to, kn
-            ids, ids_to = ids_to, ids
+        grid, brute, start, (st, kn, ids), spare = sort_cells3((st, kn, ids), spare, box,
+                                                               radius, cell, start)  # fmt: skip
         # 2. Layers.
         n_alpha = layers3(st, kn, layer, box, radius, hops, grid, start, brute, runs, queue)
         # 3. Measurements.
-        deg = 0.0
-        if stop_on_deg or record_deg or record_phi:
-            exact = record_deg or k >= max_steps
-            deg, phi = deg_phi3(st, kn, n_alpha, reference, threshold if stop_on_deg else 2.0,
-                                exact)  # fmt: skip
-            if record_deg:
-                deg_out[k] = deg
-            if record_phi:
-                phi_out[k] = phi
+        deg = measure3(st, kn, n_alpha, reference, threshold, k, max_steps, deg_out, phi_out)
         if counts.shape[0] > 0:
             for p in range(n):
                 counts[k, layer[p] - 1] += 1
@@ -658,22 +785,15 @@ def run3(drones, model, control, rng, measures, snapshots):
                 snap_layer[row, i] = layer[p]
         # 4. Stop.
         if stop_on_deg:
-            if deg >= threshold:
-                if streak == 0:
-                    k_first = k
-                streak += 1
-                if streak >= patience:
-                    k_con = k_first
-                    break
-            else:
-                streak = 0
+            streak, k_first, stopped = patience3(deg, threshold, patience, k, streak, k_first)
+            if stopped:
+                k_con = k_first
+                break
         if k >= max_steps:
             break
         # 5. Noise: (c, phi) a drone, in label order.
         if noisy:
-            for i in range(n):
-                draws[i, 0] = rng.uniform(c_lo, 1.0)
-                draws[i, 1] = rng.uniform(0.0, _TWO_PI)
+            draw_noise3(rng, c_lo, ids, draws, drawn)
         # 6. Velocity.
         for p in range(n):
             w = weights[layer[p]]
@@ -686,8 +806,8 @@ def run3(drones, model, control, rng, measures, snapshots):
         # 7. Move.
         for p in range(n):
             i = ids[p]
-            c = draws[i, 0]
-            ph = draws[i, 1]
+            c = drawn[p, 0]
+            ph = drawn[p, 1]
             if kn[p]:
                 a, b, cz = demanded[i, 0], demanded[i, 1], demanded[i, 2]
                 if noisy:
@@ -854,14 +974,58 @@ def cross_track3(px, py, pz, wp, closed, heading, start):
     return best
 
 
-@njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
-def _flight_sums3(bx, by, bz, bu, bv, bw, xi, yi, zi, ra2, forces, reach2, s2, best2, out, p):
-    """Every term of eq. 16-17 in 3D for the drone at ``(xi, yi, zi)`` over candidates ``b*``.
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _d2_pass3(bx, by, bz, t0, t8, xi, yi, zi, xj, yj, zj, di, dj, o):
+    """The squared distances from drones i and j to candidates ``b*[t0:t8]``, into
+    ``di[o:]`` and ``dj[o:]``. As :func:`_sums1`: whole buffers, a range indexed
+    unsigned, no call."""
+    u0 = np.uint64(t0)
+    uo = np.uint64(o)
+    for k in range(t8 - t0):
+        t = u0 + np.uint64(k)
+        ex = bx[t]
+        ey = by[t]
+        ez = bz[t]
+        dx = xi - ex
+        dy = yi - ey
+        dz = zi - ez
+        di[uo + np.uint64(k)] = dx * dx + dy * dy + dz * dz
+        dx = xj - ex
+        dy = yj - ey
+        dz = zj - ez
+        dj[uo + np.uint64(k)] = dx * dx + dy * dy + dz * dz
 
-    As the 2D engine's: ``forces = (r_rep, r_att, c_rep / r_rep, c_att /
-    (r_att - r_rep))`` (scaled), one factor ``(r_rep - d) / d`` times the
-    constant of the range; only the order of summation relaxed; a candidate at
-    distance 0 adds to no term.
+
+@njit(cache=True, nogil=True)
+def _compact3(di, dj, o, t0, t8, lim2, idx, mi, mj):
+    """Append to ``idx[mi:]`` the candidates ``t0:t8`` with ``d^2 <= lim2`` (d^2 in
+    ``di[o:]``), and to ``idx[mj:]`` drone j's (``dj``); returns the new ends. A
+    branch-free store each, indexed unsigned."""
+    uo = np.uint64(o)
+    ui = np.uint64(mi)
+    uj = np.uint64(mj)
+    one = np.uint64(1)
+    nil = np.uint64(0)
+    for k in range(t8 - t0):
+        t = t0 + k
+        idx[ui] = t
+        idx[uj] = t
+        ui += one if di[uo + np.uint64(k)] <= lim2 else nil
+        uj += one if dj[uo + np.uint64(k)] <= lim2 else nil
+    return np.int64(ui), np.int64(uj)
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
+def _near_pass3(bx, by, bz, bu, bv, bw, idx, k0, k8, xi, yi, zi, ra2, forces, reach2, s2,
+                best2):  # fmt: skip
+    """Every term of eq. 16-17 in 3D for the drone at ``(xi, yi, zi)`` over the candidates
+    ``b*[idx[k0:k8]]``.
+
+    As the 2D engine's: ``forces = (r_rep, r_att, c_rep / r_rep, c_att / (r_att -
+    r_rep))`` (scaled), one factor ``(r_rep - d) / d`` times the constant of the range;
+    only the order of summation relaxed; every range test exact; a candidate at distance
+    0 adds to no term. Returns the alignment sum, the forces, the drones closer than
+    ``safety`` and at distance 0, and how many within reach are closer than ``best2``.
     """
     r_rep, r_att, k_rep, k_att = forces
     ax = 0.0
@@ -873,7 +1037,8 @@ def _flight_sums3(bx, by, bz, bu, bv, bw, xi, yi, zi, ra2, forces, reach2, s2, b
     close = 0.0
     zero = 0.0
     closer = 0.0
-    for t in range(bx.shape[0]):
+    for k in range(k0, k8):
+        t = idx[k]
         dx = xi - bx[t]  # x_ij = x_i - x_j points from j to i
         dy = yi - by[t]
         dz = zi - bz[t]
@@ -892,81 +1057,152 @@ def _flight_sums3(bx, by, bz, bu, bv, bw, xi, yi, zi, ra2, forces, reach2, s2, b
         close += 1.0 if d2 < s2 else 0.0
         zero += 1.0 if d2 == 0.0 else 0.0
         closer += 1.0 if seen & (d2 <= reach2) & (d2 < best2) else 0.0
-    out[AX, p] = ax
-    out[AY, p] = ay
-    out[AZ, p] = az
-    out[FX3, p] = fx
-    out[FY3, p] = fy
-    out[FZ3, p] = fz
-    out[CLOSE3, p] = close
-    out[ZERO3, p] = zero
+    return ax, ay, az, fx, fy, fz, close, zero, closer
+
+
+@njit(cache=True, nogil=True)
+def _closest3(bx, by, bz, idx, k0, k1, xi, yi, zi, reach2):
+    """The smallest ``0 < d^2 <= reach2`` to the candidates ``idx[k0:k1]`` (inf if none)."""
     mind = np.inf
-    if closer > 0.0:
-        for t in range(bx.shape[0]):
-            dx = xi - bx[t]
-            dy = yi - by[t]
-            dz = zi - bz[t]
-            d2 = dx * dx + dy * dy + dz * dz
-            if 0.0 < d2 <= reach2 and d2 < mind:
-                mind = d2
-    out[MIND3, p] = mind
+    for k in range(k0, k1):
+        t = idx[k]
+        dx = xi - bx[t]
+        dy = yi - by[t]
+        dz = zi - bz[t]
+        d2 = dx * dx + dy * dy + dz * dz
+        if 0.0 < d2 <= reach2 and d2 < mind:
+            mind = d2
+    return mind
+
+
+@njit(cache=True, nogil=True)
+def near_limit3(ra2, r_att, reach2, s2):
+    """A bound on the ``d^2`` of every candidate that adds to a term of a flight step.
+
+    The alignment, the safety distance and the reach test ``d^2`` itself; the forces test
+    ``d = sqrt(d^2) <= r_att``, and as ``sqrt`` is correctly rounded that implies ``d^2 <=
+    r_att^2 (1 + 2^-51)``: the margin is far wider. A tiny ``r_att`` (whose square loses
+    precision) leaves every candidate in.
+    """
+    att2 = r_att * r_att * (1.0 + 1e-12) if r_att > 1e-100 else np.inf
+    return max(ra2, att2, reach2, s2)
 
 
 @njit(cache=True, nogil=True)
 def flight_sums3(s, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, out):
-    """:func:`_flight_sums3` of every drone (band by band, as :func:`heading_sums3`).
+    """Every term of eq. 16-17 in 3D for every drone, into the rows ``AX`` ... ``MIND3`` of
+    ``out``; returns ``best2`` lowered to the smallest squared pair distance within reach
+    seen.
 
-    ``wv`` (3, N): the weighted unit headings by sorted position. Returns
-    ``best2`` lowered to the smallest squared pair distance within reach seen.
+    ``wv`` (3, N): the weighted unit headings by sorted position. Slab by slab, as
+    :func:`heading_sums3`. A 27-cell block of side ``h >= reach`` holds ``27 h^3 rho``
+    candidates and the ball of radius ``reach`` only ``4/3 pi reach^3 rho`` of them (15.5 %
+    at most), and the forces need a square root and a division each: so for each drone one
+    vectorised pass writes the candidates' ``d^2`` (:func:`_d2_pass3`), those within the
+    ball (:func:`near_limit3`) are listed (:func:`_compact3`), and every term is summed over
+    that list alone (:func:`_near_pass3`, padded with far-away entries to whole vectors).
+    The closest candidate within reach is looked for (a minimum does not vectorise) only
+    when one is closer than ``best2``, the smallest squared pair distance of the flight so
+    far; else ``MIND3`` is inf.
     """
     n = s.shape[1]
     x = s[X]
     y = s[Y]
     z = s[Z]
+    lim2 = near_limit3(ra2, forces[1], reach2, s2)
     if brute:  # a periodic cube too small for cells: every drone at its minimum image
-        bx = np.empty(n)
-        by = np.empty(n)
-        bz = np.empty(n)
+        size = n
+        bx, by, bz, bu, bv, bw, bk = slab_buffers3(n + 1, False)
+        for q in range(n):
+            bu[q] = wv[0, q]
+            bv[q] = wv[1, q]
+            bw[q] = wv[2, q]
+    else:
+        mx, my, mz = grid[0], grid[1], grid[2]
+        size = slab_entries3((mx, my, mz), box, start)
+        bx, by, bz, bu, bv, bw, bk = slab_buffers3(size + 1, False)
+    far = size  # one far-away weightless entry past the candidates: the lists' padding
+    bx[far] = by[far] = bz[far] = np.inf
+    bu[far] = bv[far] = bw[far] = 0.0
+    di = np.empty(size)
+    dj = np.empty(size)
+    half = size + 8
+    idx = np.empty(2 * half, np.int64)  # drone i's list, then from `half` drone j's
+    if brute:
         for p in range(n):
+            xi, yi, zi = x[p], y[p], z[p]
             for q in range(n):
-                bx[q] = x[p] + minimum_image(x[q] - x[p], box)
-                by[q] = y[p] + minimum_image(y[q] - y[p], box)
-                bz[q] = z[p] + minimum_image(z[q] - z[p], box)
-            _flight_sums3(bx, by, bz, wv[0], wv[1], wv[2], x[p], y[p], z[p], ra2, forces,
-                          reach2, s2, best2, out, p)  # fmt: skip
-            best2 = min(best2, out[MIND3, p])
+                bx[q] = xi + minimum_image(x[q] - xi, box)
+                by[q] = yi + minimum_image(y[q] - yi, box)
+                bz[q] = zi + minimum_image(z[q] - zi, box)
+            _d2_pass3(bx, by, bz, 0, n, xi, yi, zi, xi, yi, zi, di, dj, 0)
+            mi, _ = _compact3(di, dj, 0, 0, n, lim2, idx, 0, half)
+            m8 = (mi + 7) // 8 * 8
+            for k in range(mi, m8):
+                idx[k] = far
+            sums = _near_pass3(bx, by, bz, bu, bv, bw, idx, 0, m8, xi, yi, zi, ra2, forces,
+                               reach2, s2, best2)  # fmt: skip
+            for r in range(MIND3):
+                out[r, p] = sums[r]
+            mind = _closest3(bx, by, bz, idx, 0, mi, xi, yi, zi, reach2) if sums[8] else np.inf
+            out[MIND3, p] = mind
+            best2 = min(best2, mind)
         return best2
-    mx, my, mz = grid[0], grid[1], grid[2]
-    size = 2 * n + 2 * PAD
-    bx = np.empty(size)
-    by = np.empty(size)
-    bz = np.empty(size)
-    bu = np.empty(size)
-    bv = np.empty(size)
-    bw = np.empty(size)
-    col = np.empty(mx + 3, np.int64)
-    rows = np.empty(9, np.int64)
-    shy = np.empty(9)
-    shz = np.empty(9)
+    g = (mx, my, mz)
+    band = (bx, by, bz, bu, bv, bw, bk)
+    w = mx + 3
+    col = np.empty((my + 2) * w, np.int64)
     for cz in range(mz):
+        if start[cz * my * mx] == start[(cz + 1) * my * mx]:
+            continue
+        fill_slab3(cz, g, box, start, (x, y, z, wv, bk), band, col)
         for cy in range(my):
             base = (cz * my + cy) * mx
             if start[base] == start[base + mx]:
                 continue
-            _fill_band3(cy, cz, (mx, my, mz), box, start, (x, y, z, wv, wv[0, :0]),
-                        (bx, by, bz, bu, bv, bw, bw[:0]), col, rows, shy, shz)  # fmt: skip
             for cx in range(mx):
                 p0 = start[base + cx]
                 p1 = start[base + cx + 1]
                 if p0 == p1:
                     continue
-                t0 = col[cx]
-                t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach
-                for p in range(p0, p1):
-                    _flight_sums3(bx[t0:t8], by[t0:t8], bz[t0:t8], bu[t0:t8], bv[t0:t8],
-                                  bw[t0:t8], x[p], y[p], z[p], ra2, forces, reach2, s2, best2,
-                                  out, p)  # fmt: skip
-                    best2 = min(best2, out[MIND3, p])
+                a0, a8, b0, b8, c0, c8 = block_ranges3(col, w, cx, cy)
+                ob = a8 - a0
+                oc = ob + b8 - b0
+                for p in range(p0, p1, 2):  # two drones at a time: each candidate loaded once
+                    q = min(p + 1, p1 - 1)  # (a cell's odd last drone twice)
+                    xi, yi, zi, xj, yj, zj = x[p], y[p], z[p], x[q], y[q], z[q]
+                    _d2_pass3(bx, by, bz, a0, a8, xi, yi, zi, xj, yj, zj, di, dj, 0)
+                    _d2_pass3(bx, by, bz, b0, b8, xi, yi, zi, xj, yj, zj, di, dj, ob)
+                    _d2_pass3(bx, by, bz, c0, c8, xi, yi, zi, xj, yj, zj, di, dj, oc)
+                    mi, mj = _compact3(di, dj, 0, a0, a8, lim2, idx, 0, half)
+                    mi, mj = _compact3(di, dj, ob, b0, b8, lim2, idx, mi, mj)
+                    mi, mj = _compact3(di, dj, oc, c0, c8, lim2, idx, mi, mj)
+                    m8 = (mi + 7) // 8 * 8  # padded to whole vectors
+                    for k in range(mi, m8):
+                        idx[k] = far
+                    sums = _near_pass3(bx, by, bz, bu, bv, bw, idx, 0, m8, xi, yi, zi, ra2,
+                                       forces, reach2, s2, best2)  # fmt: skip
+                    for r in range(MIND3):
+                        out[r, p] = sums[r]
+                    mind = np.inf
+                    if sums[8] > 0.0:
+                        mind = _closest3(bx, by, bz, idx, 0, mi, xi, yi, zi, reach2)
+                    out[MIND3, p] = mind
+                    best2 = min(best2, mind)
+                    if q == p:
+                        continue
+                    m8 = half + (mj - half + 7) // 8 * 8
+                    for k in range(mj, m8):
+                        idx[k] = far
+                    sums = _near_pass3(bx, by, bz, bu, bv, bw, idx, half, m8, xj, yj, zj, ra2,
+                                       forces, reach2, s2, best2)  # fmt: skip
+                    for r in range(MIND3):
+                        out[r, q] = sums[r]
+                    mind = np.inf
+                    if sums[8] > 0.0:
+                        mind = _closest3(bx, by, bz, idx, half, mj, xj, yj, zj, reach2)
+                    out[MIND3, q] = mind
+                    best2 = min(best2, mind)
     return best2
 
 
@@ -1572,9 +1808,7 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
             st[3 + a, i] = e_in[i, a]
     kn = knows.copy()
     ids = np.arange(n)
-    st_to = np.empty_like(st)
-    kn_to = np.empty_like(kn)
-    ids_to = np.empty_like(ids)
+    spare = (np.empty_like(st), np.empty_like(kn), np.empty_like(ids))
     cell = np.empty(n, np.int64)
     start = np.empty(2, np.int64)
     runs = (np.empty(27, np.int64), np.empty(27, np.int64), np.empty((27, 3)))
@@ -1588,6 +1822,7 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
     sums = np.empty((NSUM3, n))
     noisy = noise > 0.0
     draws = np.zeros((n, 2))
+    drawn = np.zeros((n, 2))  # the draws by sorted position
     c_lo = -1.0 if noise >= _TWO_PI else math.cos(0.5 * noise)
     c_align, r_align, c_rep, r_rep, c_att, r_att, v_max = (
         coefficients[0], coefficients[1], coefficients[2], coefficients[3],
@@ -1606,8 +1841,6 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
     hits = 0.0
     self_close = 1.0 if s2 > 0.0 else 0.0
     stop_on_deg = not math.isnan(threshold)
-    record_deg = deg_out.shape[0] > 0
-    record_phi = phi_out.shape[0] > 0
     distance_sum = np.zeros(m_obs)
     for mo in range(m_obs):
         closest[mo] = math.inf
@@ -1676,16 +1909,8 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
     radio_reach = max(radius, r_align, r_att)
     while True:
         # 1. Cells.
-        grid = grid_shape3(st, box, reach)
-        brute = is_small_box(grid[0], box)
-        if not brute:
-            ncell = grid[0] * grid[1] * grid[2]
-            if start.shape[0] < ncell + 1:
-                start = np.empty(ncell + 1, np.int64)
-            resort3(st, kn, ids, grid, cell, start, st_to, kn_to, ids_to)
-            st, st_to = st_to, st
-            kn, kn_to = kn_to, kn
-            ids, ids_to = ids_to, ids
+        grid, brute, start, (st, kn, ids), spare = sort_cells3((st, kn, ids), spare, box,
+                                                               reach, cell, start)  # fmt: skip
         px = st[X]
         py = st[Y]
         pz = st[Z]
@@ -1789,15 +2014,7 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
                     if gone[p]:
                         px[p] = hold[p]
         # 5. Measurements of step k.
-        deg = 0.0
-        if stop_on_deg or record_deg or record_phi:
-            exact = record_deg or k >= max_steps
-            deg, phi = deg_phi3(st, alpha, n_alpha, reference,
-                                threshold if stop_on_deg else 2.0, exact)  # fmt: skip
-            if record_deg:
-                deg_out[k] = deg
-            if record_phi:
-                phi_out[k] = phi
+        deg = measure3(st, alpha, n_alpha, reference, threshold, k, max_steps, deg_out, phi_out)
         if counts.shape[0] > 0:
             for p in range(n):
                 if not (masked and gone[p]):  # failed drones are in no layer
@@ -1863,15 +2080,10 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
             )
         # 6. Stop.
         if stop_on_deg:
-            if deg >= threshold:
-                if streak == 0:
-                    k_first = k
-                streak += 1
-                if streak >= patience:
-                    k_con = k_first
-                    break
-            else:
-                streak = 0
+            streak, k_first, stopped = patience3(deg, threshold, patience, k, streak, k_first)
+            if stopped:
+                k_con = k_first
+                break
         finished = False
         if lead >= 0 and p_count > 0 and laps > 0:
             need = 1 + p_count * laps if closed else p_count
@@ -1880,9 +2092,7 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
             break
         # 7. Noise: (c, phi) a drone, in label order.
         if noisy:
-            for i in range(n):
-                draws[i, 0] = rng.uniform(c_lo, 1.0)
-                draws[i, 1] = rng.uniform(0.0, _TWO_PI)
+            draw_noise3(rng, c_lo, ids, draws, drawn)
         if hazard > 0.0:  # each live drone fails at the next step with probability hazard
             for i in range(n):
                 if fail_at[i] > k and rng.uniform(0.0, 1.0) < hazard:
@@ -1892,8 +2102,8 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
             if masked and gone[p]:  # a failed drone neither moves nor turns
                 continue
             i = ids[p]
-            c = draws[i, 0]
-            ph = draws[i, 1]
+            c = drawn[p, 0]
+            ph = drawn[p, 1]
             if alpha[p]:  # flies its demanded heading at v0 (capped at v_max)
                 a, b, cz = dem[0, p], dem[1, p], dem[2, p]
                 if noisy:
@@ -1962,16 +2172,8 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
         k += 1
     # The followers: the informed drones' connected component of the final state.
     if following.shape[0] > 0:
-        grid = grid_shape3(st, box, radius)
-        brute = is_small_box(grid[0], box)
-        if not brute:
-            ncell = grid[0] * grid[1] * grid[2]
-            if start.shape[0] < ncell + 1:
-                start = np.empty(ncell + 1, np.int64)
-            resort3(st, kn, ids, grid, cell, start, st_to, kn_to, ids_to)
-            st, st_to = st_to, st
-            kn, kn_to = kn_to, kn
-            ids, ids_to = ids_to, ids
+        grid, brute, start, (st, kn, ids), spare = sort_cells3((st, kn, ids), spare, box,
+                                                               radius, cell, start)  # fmt: skip
         roots = kn.copy()
         if faults:  # failed drones are in no component and lead nobody
             for p in range(n):

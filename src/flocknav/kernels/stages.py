@@ -71,11 +71,22 @@ def resort(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
         c = cy * mx + cx
         cell[i] = c
         start[c + 1] += 1
+    place_by_cell(s, alpha, ids, cell, start, ncell, s_to, alpha_to, ids_to)
+
+
+@njit(cache=True, nogil=True)
+def place_by_cell(s, alpha, ids, cell, start, ncell, s_to, alpha_to, ids_to):
+    """The counting sort's second half (:func:`resort`, and the 3D loops' ``resort3``).
+
+    ``start[c + 1]`` holds the count of cell c (``start[0]`` = 0) and becomes the
+    first sorted position of cell c + 1; then each column i is moved once, in input
+    order (stable), straight to its place in cell ``cell[i]``.
+    """
     for c in range(ncell):
         start[c + 1] += start[c]
     fill = start[:ncell].copy()
     rows = s.shape[0]
-    for i in range(n):
+    for i in range(s.shape[1]):
         c = cell[i]
         q = fill[c]
         fill[c] = q + 1
@@ -85,6 +96,9 @@ def resort(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
             s_to[U, q] = s[U, i]
             s_to[V, q] = s[V, i]
             s_to[TH, q] = s[TH, i]
+        elif rows == 6:  # the 3D loops' state (position, unit heading): unrolled too
+            for row in range(6):
+                s_to[row, q] = s[row, i]
         else:
             for row in range(rows):
                 s_to[row, q] = s[row, i]

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from flocknav.params import check_real
+from flocknav.space import heading_vector
 
 
 @dataclass(frozen=True)
@@ -42,8 +43,7 @@ class ConstantHeading:
     @property
     def vector(self) -> tuple[float, float, float]:
         """The unit heading in 3D: ``(cos el cos az, cos el sin az, sin el)``."""
-        az, el = self.heading, self.elevation
-        return (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el))
+        return heading_vector(self.heading, self.elevation)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from flocknav.space import heading_vector
+
 if TYPE_CHECKING:
     from flocknav.trajectory import Trajectory
 
@@ -169,9 +171,7 @@ def build(
     else:
         coords.append(z[i, idx])
         lift = np.zeros_like(theta) if elevation is None else elevation[i, idx]
-        directions = np.stack(
-            [np.cos(lift) * np.cos(theta), np.cos(lift) * np.sin(theta), np.sin(lift)], axis=-1
-        )
+        directions = heading_vector(theta, lift)
     if native:
         deg, phi = order_series_3d(directions, layer == 1, traj.reference_vector())
     else:
