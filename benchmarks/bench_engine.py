@@ -906,34 +906,47 @@ RADIO_N = 5_000
 TARGET_RADIO_RATIO = 2.0  # radio flight cost / ideal flight cost, same worker
 
 
-def radio_table(worker: Worker, cfg: Config) -> list[str]:
-    """The current version's flight with radio (RADIO_ROW) against its ideal flight, N = 5,000.
+def radio_table(workers: dict[str, Worker], cfg: Config) -> list[str]:
+    """The flight with radio (RADIO_ROW) against the ideal flight, N = 5,000, same worker.
 
-    Both on the same worker, interleaved ideal, radio, ideal, ...; medians of
-    the kernel rates (the baseline has no radio).
+    Interleaved ideal, radio, ideal, ... on the current version and, when the
+    baseline has a radio (``--baseline-ref`` a commit with one; 223bae0 has
+    none), on the baseline too, the versions alternating; medians of the
+    kernel rates. The target is the current version's cost radio / ideal.
     """
     steps, calls = (100, 2) if cfg.quick else (200, 3)
-    rates: dict[str, list[float]] = {"ideal": [], "radio": []}
+    versions = [CURRENT, BASELINE]
+    rates: dict[str, dict[str, list[float]]] = {v: {"ideal": [], "radio": []} for v in versions}
+    missing: dict[str, str] = {}
     for _ in range(cfg.repeats):
-        for name, radio in (("ideal", None), ("radio", RADIO_ROW)):
-            res = worker.request("flight", timeout=600, n=RADIO_N, steps=steps, calls=calls,
-                                 radio=radio)  # fmt: skip
-            if "error" in res:
-                return [f"  radio flights: n/a ({res['error']})"]
-            seconds = res["kernel_s"] if res["kernel_calls"] else res["wall_s"]
-            rates[name].append(RADIO_N * (steps + 1) * calls / seconds / 1e6)
-    ideal = statistics.median(rates["ideal"])
-    radio = statistics.median(rates["radio"])
-    ratio = ideal / radio
+        for v in [v for v in versions if v not in missing]:
+            for name, radio in (("ideal", None), ("radio", RADIO_ROW)):
+                res = workers[v].request("flight", timeout=600, n=RADIO_N, steps=steps,
+                                         calls=calls, radio=radio)  # fmt: skip
+                if "error" in res:
+                    missing[v] = str(res["error"])
+                    break
+                seconds = res["kernel_s"] if res["kernel_calls"] else res["wall_s"]
+                rates[v][name].append(RADIO_N * (steps + 1) * calls / seconds / 1e6)
+    if CURRENT in missing:
+        return [f"  radio flights: n/a ({missing[CURRENT]})"]
     row = ", ".join(f"{k} = {v}" for k, v in RADIO_ROW.items())
-    return [
-        "",
-        f"  Radio flights (current version), N = {RADIO_N:,}, {steps} steps x {calls} flights:",
-        f"    {'ideal flight':<52} {ideal:8.2f} M agent-steps/s",
-        f"    {'radio: ' + row:<52} {radio:8.2f} M agent-steps/s",
-        f"    cost radio / ideal {ratio:.2f}x (target <= {TARGET_RADIO_RATIO:g}x)"
-        f" {verdict(ratio <= TARGET_RADIO_RATIO)}",
-    ]
+    lines = ["", f"  Radio flights ({row}), N = {RADIO_N:,}, {steps} steps x {calls}"
+                 " flights, M agent-steps/s:"]  # fmt: skip
+    med = {v: {k: statistics.median(x) for k, x in r.items()} for v, r in rates.items()
+           if r["radio"]}  # fmt: skip
+    for v, m in med.items():
+        lines.append(f"    {v + ':':<10} ideal {m['ideal']:8.2f}   radio {m['radio']:8.2f}"
+                     f"   cost radio / ideal {m['ideal'] / m['radio']:.2f}x")  # fmt: skip
+    if BASELINE in med:
+        speedup = med[CURRENT]["radio"] / med[BASELINE]["radio"]
+        lines.append(f"    radio flight, current / baseline {speedup:.2f}x")
+    else:
+        lines.append(f"    (baseline: no radio: {missing.get(BASELINE, 'n/a')})")
+    ratio = med[CURRENT]["ideal"] / med[CURRENT]["radio"]
+    lines.append(f"    cost radio / ideal, current {ratio:.2f}x (target <= {TARGET_RADIO_RATIO:g}x)"
+                 f" {verdict(ratio <= TARGET_RADIO_RATIO)}")  # fmt: skip
+    return lines
 
 
 def workload(workers: dict[str, Worker], cfg: Config) -> tuple[list[str], dict[str, Any]]:
@@ -1232,7 +1245,7 @@ def main(argv: list[str] | None = None) -> int:
             load = load_average()
             work, speed = ([], {}) if args.no_workload else workload(workers, cfg)
             sections += [*table, f"  load average after the tables: {load}", *work]
-            sections += radio_table(workers[CURRENT], cfg)
+            sections += radio_table(workers, cfg)
             print("\n".join(sections))
             print("\n".join(summary(verdicts, speed, agree)))
         finally:

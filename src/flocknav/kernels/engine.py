@@ -22,7 +22,8 @@ one state, kept sorted by cell (rows ``X, Y, U, V, TH`` of
 8. **velocity**: ``VICSEK`` (eq. 11-12 at constant speed v0; synchronous,
    or ``SEQUENTIAL``: Algorithm 1 in label order, in place), or
    ``FLOCKING`` (eq. 16-19: alignment, repulsion, attraction, capped at
-   v_max);
+   v_max; the followers' all at once in :func:`follower_velocities`, a
+   loop that vectorises);
 9. **move**: eq. 2-3, the periodic wrap, and obstacle crossings counted.
 
 Stages a configuration does not use cost nothing: no obstacles, no path, no
@@ -132,6 +133,11 @@ FLOCKING = 1
 # Update orders of the VICSEK velocity.
 SYNCHRONOUS = 0
 SEQUENTIAL = 1
+# Rows of follower_velocities' output: a follower's new unit heading and
+# velocity, and whether they are its own (else the velocity stage's code).
+A, B, VX, VY, EXACT = 0, 1, 2, 3, 4
+NFOLLOW = 5
+CHUNK = 512  # drones a call (its rows stay in cache until the velocity stage reads them)
 
 
 def no_path() -> tuple[np.ndarray, bool, float, int]:
@@ -333,6 +339,10 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     w_self = np.empty(n if vectorial else 0)
     inv = np.empty(n if sequential else 0, np.int64)
     sums = np.empty((NSUM, n if flocking else 0))
+    # A flight's noise turns (draw, cos, sin) and the followers' velocities
+    # (rows A ... EXACT), for one chunk of drones at a time (cache-sized).
+    turns = np.zeros((3, CHUNK if flocking else 0))
+    follow = np.empty((NFOLLOW, CHUNK if flocking else 0))
     # By label.
     noisy = noise > 0.0
     draws = np.zeros(n)
@@ -648,10 +658,23 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                 k += 1
                 continue
         cap = min(speed, v_max)
+        c0 = 0  # the first drone of the chunk in follow
         for p in range(n):
+            if flocking and p % CHUNK == 0:  # the followers of the next chunk, all at once
+                c0 = p
+                p1 = min(p + CHUNK, n)
+                if noisy:
+                    for q in range(p, p1):  # (the gather alone: its loads overlap)
+                        turns[0, q - p] = draws[ids[q]]
+                    for q in range(p1 - p):
+                        turns[1, q] = math.cos(turns[0, q])
+                        turns[2, q] = math.sin(turns[0, q])
+                follower_velocities(sums, u, v, turns, c_align * speed, scale_back, v_max,
+                                    follow, p, p1)  # fmt: skip
             if masked and gone[p]:  # a failed drone neither moves nor turns
                 continue
-            draw = draws[ids[p]] if noisy else 0.0
+            # (a flight's draws[ids[p]], or 0.0 without noise, gathered with its chunk)
+            draw = turns[0, p - c0] if flocking else (draws[ids[p]] if noisy else 0.0)
             if alpha[p]:  # flies its demanded heading at v0 (capped at v_max)
                 a, b, th = alpha_heading(dem[p], noise_model, noise, draw)
                 vx = cap * a
@@ -667,7 +690,13 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                 th = math.nan
                 vx = speed * a
                 vy = speed * b
-            else:
+            elif not detects[p] and follow[EXACT, p - c0] != 0.0:  # (the common case, done)
+                a = follow[A, p - c0]
+                b = follow[B, p - c0]
+                vx = follow[VX, p - c0]
+                vy = follow[VY, p - c0]
+                th = math.nan
+            else:  # the cases follower_velocities leaves (in the same arithmetic)
                 # Eq. 16: the alignment direction as a unit vector turned by the noise.
                 sa = sums[SA, p]
                 ca = sums[CA, p]
@@ -680,20 +709,21 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                         a = u[p]
                         b = v[p]
                     else:
-                        h = math.hypot(sa, ca)  # (hypot: no underflow of tiny sums)
+                        h = _length(sa, ca)
                         a = ca / h
                         b = sa / h
                     if draw != 0.0:
                         a, b = turn(a, b, draw)
                 vx = c_align * speed * a + sums[FX, p] * scale_back
                 vy = c_align * speed * b + sums[FY, p] * scale_back
-                norm = math.hypot(vx, vy)  # (hypot: a tiny speed squared would underflow)
+                norm = _length(vx, vy)
                 if norm > 0.0:  # (divisions, not 1 / norm: a subnormal norm has no reciprocal)
-                    scale = min(norm, v_max) / norm
                     a = vx / norm
                     b = vy / norm
-                    vx *= scale
-                    vy *= scale
+                    if norm > v_max:  # (else the cap's factor is norm / norm = 1 exactly)
+                        scale = v_max / norm
+                        vx *= scale
+                        vy *= scale
                     th = math.nan  # the angle of (a, b), taken when needed
                 else:  # no velocity: the heading is kept
                     a = u[p]
@@ -743,6 +773,73 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
         totals[2] = hits
     wrecks[0] = wreck_pairs_seen
     return k, k_con
+
+
+# A length sqrt(a^2 + b^2) is taken as such where the sum of squares is a
+# normal float well inside the range (then within a rounding of hypot's, and
+# several times faster); otherwise by hypot (tiny or huge squares would
+# underflow or overflow).
+_SQUARES_LO = 2.0**-960
+_SQUARES_HI = 2.0**960
+
+
+@njit(cache=True, nogil=True)
+def _length(a, b):
+    """``|(a, b)|``: ``sqrt(a * a + b * b)`` where that cannot underflow or overflow, else hypot."""
+    q = a * a + b * b
+    if _SQUARES_LO < q < _SQUARES_HI:
+        return math.sqrt(q)
+    return math.hypot(a, b)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def follower_velocities(sums, u, v, turns, c_speed, scale_back, v_max, out, p0, p1):
+    """Eq. 16-19 for drones ``p0:p1`` as followers that detect no obstacle, in one loop.
+
+    The engine's velocity stage for such a drone, in the same operations (so
+    bit for bit the same numbers), but for all drones at once: without its
+    branches (selects instead) and without numba's zero-division checks
+    (``error_model="numpy"``) the loop vectorises, and the square roots and
+    divisions of different drones overlap instead of waiting on each other.
+    ``sums``: the pair sums (rows ``SA ... FY``) and ``u, v``: the unit
+    headings, by sorted position; ``turns``: each drone's noise draw and its
+    cosine and sine (all 0: no noise), by position in the chunk (``p - p0``),
+    as ``out``; ``c_speed = c_align v0``; ``scale_back``: the power of two
+    the repulsion and attraction sums were scaled by. Writes the new unit
+    heading and velocity (rows ``A, B, VX, VY``) and ``EXACT``: 0.0 where the
+    engine must take the drone itself (a length whose squares could underflow
+    or overflow, where hypot is needed, or no velocity at all).
+    """
+    for p in range(p0, p1):
+        k = p - p0
+        sa = sums[SA, p]
+        ca = sums[CA, p]
+        q = sa * sa + ca * ca
+        h = math.sqrt(q)
+        none = (sa == 0.0) & (ca == 0.0)  # no neighbour: the heading is kept
+        a = u[p] if none else ca / h
+        b = v[p] if none else sa / h
+        cd = turns[1, k]
+        sd = turns[2, k]
+        turned = turns[0, k] != 0.0
+        at = a * cd - b * sd  # (turn's arithmetic)
+        bt = a * sd + b * cd
+        a = at if turned else a
+        b = bt if turned else b
+        vx = c_speed * a + sums[FX, p] * scale_back
+        vy = c_speed * b + sums[FY, p] * scale_back
+        q2 = vx * vx + vy * vy
+        norm = math.sqrt(q2)
+        exact = (none | ((q > _SQUARES_LO) & (q < _SQUARES_HI))) & (
+            (q2 > _SQUARES_LO) & (q2 < _SQUARES_HI)
+        )
+        scale = v_max / norm
+        capped = norm > v_max
+        out[A, k] = vx / norm
+        out[B, k] = vy / norm
+        out[VX, k] = vx * scale if capped else vx
+        out[VY, k] = vy * scale if capped else vy
+        out[EXACT, k] = 1.0 if exact else 0.0
 
 
 @njit(cache=True, nogil=True)

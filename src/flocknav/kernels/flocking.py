@@ -57,10 +57,10 @@ NSUM = 7
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
-def _flight_sums(bx, by, bu, bv, xi, yi, ra2, forces, reach2, s2, best2, out, p):
-    """Every term of eq. 16-17 for the drone at ``(xi, yi)`` over candidates ``b*``.
+def _flight_sums(bx, by, bu, bv, t0, t8, xi, yi, ra2, forces, reach2, s2, best2, out, p):
+    """Every term of eq. 16-17 for the drone at ``(xi, yi)`` over candidates ``b*[t0:t8]``.
 
-    Writes column ``p`` of ``out`` (rows ``SA`` ... ``MIND2``). ``bu, bv``
+    Writes column ``p`` of ``out`` (rows ``SA`` ... ``ZERO``). ``bu, bv``
     are the candidates' weighted unit headings; ``forces`` is ``(r_rep,
     r_att, c_rep / r_rep, c_att / (r_att - r_rep))``, so that repulsion
     (d <= r_rep) and attraction (r_rep < d <= r_att) share one factor,
@@ -68,9 +68,17 @@ def _flight_sums(bx, by, bu, bv, xi, yi, ra2, forces, reach2, s2, best2, out, p)
     summation is relaxed (so that the loop vectorises); every range test is
     exact, and a candidate at distance 0 (the drone itself, or one at the
     same point) adds to no term. The closest candidate within reach is looked
-    for (a minimum does not vectorise) only when one is closer than
-    ``best2``, the smallest squared pair distance of the flight so far; else
-    ``MIND2`` is inf.
+    for (a minimum does not vectorise, so :func:`all_sums` does it, with
+    :func:`_closest`) only when one is closer than ``best2``, the smallest
+    squared pair distance of the flight so far: returns how many are (> 0:
+    look).
+
+    The candidates come as a range of whole buffers, not as slices, and this
+    function calls no other: numba counts the references of a slice made for
+    a call, and of an array passed on to a call in a branch, up and down with
+    atomic instructions (four slices and the closest-pair call were 14 a
+    drone, a third of a flight step). The range is indexed unsigned, so that
+    numba's check for negative indices does not turn the loads into gathers.
     """
     r_rep, r_att, k_rep, k_att = forces
     sa = 0.0
@@ -80,7 +88,9 @@ def _flight_sums(bx, by, bu, bv, xi, yi, ra2, forces, reach2, s2, best2, out, p)
     close = 0.0
     zero = 0.0
     closer = 0.0
-    for t in range(bx.shape[0]):
+    u0 = np.uint64(t0)
+    for k in range(t8 - t0):
+        t = u0 + np.uint64(k)
         dx = xi - bx[t]  # x_ij = x_i - x_j points from j to i
         dy = yi - by[t]
         d2 = dx * dx + dy * dy
@@ -102,16 +112,18 @@ def _flight_sums(bx, by, bu, bv, xi, yi, ra2, forces, reach2, s2, best2, out, p)
     out[FY, p] = fy
     out[CLOSE, p] = close
     out[ZERO, p] = zero
-    out[MIND2, p] = _closest(bx, by, xi, yi, reach2) if closer > 0.0 else np.inf
+    return closer
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _pair_stats(bx, by, xi, yi, reach2, s2, best2, out, p):
-    """The pair statistics of :func:`_flight_sums` alone (rows ``CLOSE, ZERO, MIND2``)."""
+def _pair_stats(bx, by, t0, t8, xi, yi, reach2, s2, best2, out, p):
+    """The pair statistics of :func:`_flight_sums` alone (rows ``CLOSE, ZERO``; returns closer)."""
     close = 0.0
     zero = 0.0
     closer = 0.0
-    for t in range(bx.shape[0]):
+    u0 = np.uint64(t0)
+    for k in range(t8 - t0):
+        t = u0 + np.uint64(k)
         dx = xi - bx[t]
         dy = yi - by[t]
         d2 = dx * dx + dy * dy
@@ -120,20 +132,19 @@ def _pair_stats(bx, by, xi, yi, reach2, s2, best2, out, p):
         closer += 1.0 if (d2 > 0.0) & (d2 <= reach2) & (d2 < best2) else 0.0
     out[CLOSE, p] = close
     out[ZERO, p] = zero
-    out[MIND2, p] = _closest(bx, by, xi, yi, reach2) if closer > 0.0 else np.inf
+    return closer
 
 
 @njit(cache=True, nogil=True)
-def _closest(bx, by, xi, yi, reach2):
-    """The smallest squared distance ``0 < d^2 <= reach2`` to a candidate (inf if none).
+def _closest(bx, by, t0, t8, xi, yi, reach2):
+    """The smallest squared distance ``0 < d^2 <= reach2`` to candidates ``t0:t8`` (inf if none).
 
     A min does not vectorise, so four independent minima run side by side
     (candidate ranges are whole multiples of 8, or of 1 in brute force).
     """
     m0 = m1 = m2 = m3 = np.inf
-    n = bx.shape[0]
-    t = 0
-    while t + 4 <= n:
+    t = t0
+    while t + 4 <= t8:
         for k in range(4):
             dx = xi - bx[t + k]
             dy = yi - by[t + k]
@@ -148,7 +159,7 @@ def _closest(bx, by, xi, yi, reach2):
                 else:
                     m3 = min(m3, d2)
         t += 4
-    for q in range(t, n):
+    for q in range(t, t8):
         dx = xi - bx[q]
         dy = yi - by[q]
         d2 = dx * dx + dy * dy
@@ -178,9 +189,11 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
                 bx[q] = x[q] + (minimum_image(x[q] - x[p], box) - (x[q] - x[p]))
                 by[q] = y[q] + (minimum_image(y[q] - y[p], box) - (y[q] - y[p]))
             if stats_only:
-                _pair_stats(bx, by, x[p], y[p], reach2, s2, best2, out, p)
+                closer = _pair_stats(bx, by, 0, n, x[p], y[p], reach2, s2, best2, out, p)
             else:
-                _flight_sums(bx, by, wu, wv, x[p], y[p], ra2, forces, reach2, s2, best2, out, p)
+                closer = _flight_sums(bx, by, wu, wv, 0, n, x[p], y[p], ra2, forces, reach2, s2,
+                                      best2, out, p)  # fmt: skip
+            out[MIND2, p] = _closest(bx, by, 0, n, x[p], y[p], reach2) if closer > 0.0 else np.inf
             best2 = min(best2, out[MIND2, p])
         return best2
     mx, my = grid[0], grid[1]
@@ -198,16 +211,15 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
         for cx in range(mx):
             t0 = col[cx]
             t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach
-            if stats_only:
-                for p in range(start[cy * mx + cx], start[cy * mx + cx + 1]):
-                    _pair_stats(bx[t0:t8], by[t0:t8], x[p], y[p], reach2, s2, best2, out, p)
-                    best2 = min(best2, out[MIND2, p])
-                continue
             for p in range(start[cy * mx + cx], start[cy * mx + cx + 1]):
-                _flight_sums(
-                    bx[t0:t8], by[t0:t8], bu[t0:t8], bv[t0:t8], x[p], y[p],
-                    ra2, forces, reach2, s2, best2, out, p,
-                )  # fmt: skip
+                if stats_only:
+                    closer = _pair_stats(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
+                else:
+                    closer = _flight_sums(bx, by, bu, bv, t0, t8, x[p], y[p], ra2, forces,
+                                          reach2, s2, best2, out, p)  # fmt: skip
+                out[MIND2, p] = (
+                    _closest(bx, by, t0, t8, x[p], y[p], reach2) if closer > 0.0 else np.inf
+                )
                 best2 = min(best2, out[MIND2, p])
     return best2
 

@@ -1,0 +1,251 @@
+"""A flight's pair pass and follower velocities against plain numpy (docs/model.md section 5.2).
+
+:func:`flocknav.kernels.flocking.all_sums` (every pair term of eq. 16-17 and
+the pair statistics, band by band) is checked against an O(N^2) numpy
+oracle: the sums to rounding (the kernel sums in another order), the counts
+exactly. :func:`flocknav.kernels.engine.follower_velocities` (eq. 16-19 for
+all followers in one vectorised loop) is checked bit for bit against the
+velocity stage's scalar arithmetic, written out here in plain Python floats.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flocknav.kernels import engine, flocking, stages
+from flocknav.kernels.grid import grid_shape, is_small_box
+from flocknav.kernels.stages import NROW, TH, U, V, X, Y, resort
+from flocknav.navigation import FlockingParams, Scenario, run_flight
+from flocknav.scenarios import ConstantHeading
+from tests import oracle
+
+R_REP, R_ATT, R_ALIGN = 0.7, 1.0, 1.0
+FORCES = (R_REP, R_ATT, 0.8 / R_REP, 0.016 / (R_ATT - R_REP))  # c_rep, c_att scaled by 2^-e_f
+
+
+def sorted_state(x, y, theta, box, reach):
+    """The engine's sorted state (rows X ... TH), its grid, cell starts and brute flag."""
+    n = len(x)
+    s = np.empty((NROW, n))
+    s[X], s[Y] = x, y
+    s[U], s[V], s[TH] = np.cos(theta), np.sin(theta), theta
+    grid = grid_shape(s[X], s[Y], box, reach)
+    brute = is_small_box(grid[0], box)
+    start = np.empty(grid[0] * grid[1] + 1, np.int64)
+    ids = np.arange(n)
+    if brute:
+        return s, ids, grid, start, brute
+    out, ids_to = np.empty_like(s), np.empty_like(ids)
+    resort(s, np.zeros(n, bool), ids, grid, np.empty(n, np.int64), start, out,
+           np.zeros(n, bool), ids_to)  # fmt: skip
+    return out, ids_to, grid, start, brute
+
+
+def numpy_sums(x, y, wu, wv, box, reach2, s2):
+    """Rows SA ... ZERO of every drone and the smallest pair d^2 within reach, O(N^2)."""
+    r_rep, r_att, k_rep, k_att = FORCES
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dx, dy = oracle.displacements(x, y, box)  # x_j - x_i
+        d2 = dx * dx + dy * dy
+        d = np.sqrt(d2)
+        seen = d2 > 0.0
+        aligned = seen & (d2 <= R_ALIGN * R_ALIGN)
+        inside = seen & (d <= r_att)
+        w = np.where(inside, (r_rep - d) / d * np.where(d <= r_rep, k_rep, k_att), 0.0)
+        fx = np.where(inside, w * -dx, 0.0)  # x_ij = x_i - x_j
+        fy = np.where(inside, w * -dy, 0.0)
+    sums = np.stack([
+        np.where(aligned, wv[None, :], 0.0).sum(1), np.where(aligned, wu[None, :], 0.0).sum(1),
+        fx.sum(1), fy.sum(1), (d2 < s2).sum(1).astype(float), (d2 == 0.0).sum(1).astype(float),
+    ])  # fmt: skip
+    scale = np.stack([
+        np.where(aligned, np.abs(wv[None, :]), 0.0).sum(1),
+        np.where(aligned, np.abs(wu[None, :]), 0.0).sum(1), np.abs(fx).sum(1), np.abs(fy).sum(1),
+    ])  # fmt: skip
+    near = seen & (d2 <= reach2)
+    return sums, scale, (d2[near].min() if near.any() else math.inf)
+
+
+def check_pass(x, y, theta, weights, box, safety=0.1, gone=()):
+    reach = max(R_ALIGN, R_ATT, safety)
+    s, ids, grid, start, brute = sorted_state(x, y, theta, box, reach)
+    px = s[X].copy()
+    for i in gone:  # a failed drone reads as +inf in the pair pass, as in the engine
+        s[X, np.flatnonzero(ids == i)] = math.inf
+    w = np.asarray(weights, dtype=float)[ids]
+    wu, wv = w * s[U], w * s[V]
+    out = np.full((flocking.NSUM, len(x)), np.nan)
+    args = (s, wu, wv, box, grid, start, brute, R_ALIGN**2, FORCES, reach**2, safety**2)
+    best2 = flocking.all_sums(*args, math.inf, out)
+    want, scale, want2 = numpy_sums(s[X], s[Y], wu, wv, box, reach**2, safety**2)
+    assert np.array_equal(out[flocking.CLOSE], want[4])
+    assert np.array_equal(out[flocking.ZERO], want[5])
+    for row in (flocking.SA, flocking.CA, flocking.FX, flocking.FY):
+        # Reordered sums: within a few roundings of the sum of the terms' sizes.
+        err = np.abs(out[row] - want[row]) / (1e-300 + scale[row])
+        assert err.max() <= 1e-13, (row, err.max())
+    assert best2 == pytest.approx(want2, rel=1e-12)
+    # A flight's best so far below every pair: no closest search, best2 unchanged.
+    assert flocking.all_sums(*args, 0.0, out) == 0.0
+    # The radio's pass: the same statistics alone.
+    stats = np.full_like(out, np.nan)
+    assert flocking.all_sums(*args, math.inf, stats, True) == best2
+    assert np.array_equal(stats[flocking.CLOSE : flocking.ZERO + 1], want[4:6])
+    s[X] = px
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("n, box", [(300, 8.5), (200, 0.0), (40, 2.5), (400, 3.2)])
+def test_pair_pass_matches_numpy(seed, n, box):
+    # Periodic (cells, and at L = 2.5 the brute-force images), the open plane,
+    # and a box of exactly 3 cells a side (every block wraps round).
+    rng = np.random.default_rng(seed)
+    side = box if box > 0 else 6.0
+    x = rng.uniform(0.0, np.nextafter(side, 0.0), n)
+    y = rng.uniform(0.0, np.nextafter(side, 0.0), n)
+    theta = rng.uniform(-math.pi, math.pi, n)
+    check_pass(x, y, theta, rng.choice([10.0, 5.0, 1.0], n), box)
+
+
+def test_pair_pass_counts_coincident_drones_and_skips_failed_ones():
+    rng = np.random.default_rng(7)
+    x = rng.uniform(0.0, 6.0, 120)
+    y = rng.uniform(0.0, 6.0, 120)
+    x[1], y[1] = x[0], y[0]  # a pair at the same point
+    x[2:5], y[2:5] = x[10], y[10]  # four at one point
+    x[20], y[20] = x[21] + 0.05, y[21]  # closer than safety
+    theta = rng.uniform(-math.pi, math.pi, 120)
+    check_pass(x, y, theta, np.ones(120), 6.0, gone=(5, 21, 40))
+    check_pass(x, y, theta, np.ones(120), 0.0, safety=0.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(2, 60), st.sampled_from([0.0, 3.0, 4.0, 7.3]), st.integers(0, 2**32 - 1),
+    st.floats(0.0, 1.5),
+)  # fmt: skip
+def test_pair_pass_property(n, box, seed, safety):
+    rng = np.random.default_rng(seed)
+    side = box if box > 0 else 3.0
+    # Clumped: a few centres, so that cells hold many drones and pairs are close.
+    centres = rng.uniform(0.0, side, (3, 2))
+    pick = rng.integers(0, 3, n)
+    x = np.mod(centres[pick, 0] + rng.normal(0.0, 0.3, n), side) if box else centres[pick, 0]
+    y = np.mod(centres[pick, 1] + rng.normal(0.0, 0.3, n), side) if box else centres[pick, 1]
+    if not box:
+        x = x + rng.normal(0.0, 0.3, n)
+        y = y + rng.normal(0.0, 0.3, n)
+    x = np.where(x >= side, 0.0, x) if box else x
+    y = np.where(y >= side, 0.0, y) if box else y
+    check_pass(x, y, rng.uniform(-math.pi, math.pi, n), rng.uniform(0.5, 10.0, n), box, safety)
+
+
+# --- Followers' velocities ---------------------------------------------------------------
+
+LO, HI = 2.0**-960, 2.0**960  # where a length is sqrt(a^2 + b^2), not hypot
+
+
+def scalar_stage(sa, ca, fx, fy, u, v, draw, c_speed, scale_back, v_max):
+    """The velocity stage of engine.run for a follower that detects nothing, in Python floats.
+
+    Returns ``(a, b, vx, vy)``, or None where a length takes hypot (its squares
+    out of range) or there is no velocity: the cases the vectorised loop leaves
+    to the stage.
+    """
+    if sa == 0.0 and ca == 0.0:
+        a, b = u, v
+    else:
+        if not LO < sa * sa + ca * ca < HI:
+            return None
+        h = engine._length.py_func(sa, ca)
+        a, b = ca / h, sa / h
+    if draw != 0.0:
+        a, b = stages.turn.py_func(a, b, draw)
+    vx = c_speed * a + fx * scale_back
+    vy = c_speed * b + fy * scale_back
+    if not LO < vx * vx + vy * vy < HI:
+        return None
+    norm = engine._length.py_func(vx, vy)
+    a, b = vx / norm, vy / norm
+    if norm > v_max:
+        scale = v_max / norm
+        vx, vy = vx * scale, vy * scale
+    return a, b, vx, vy
+
+
+def test_follower_velocities_are_the_scalar_stage_bit_for_bit():
+    rng = np.random.default_rng(3)
+    n = 3000
+    sums = np.zeros((flocking.NSUM, n))
+    sums[: flocking.FY + 1] = 10.0 ** rng.uniform(-170, 5, (4, n)) * rng.choice([-1, 1], (4, n))
+    sums[flocking.SA : flocking.CA + 1, :300] = 0.0  # no neighbour: the heading is kept
+    sums[flocking.FX : flocking.FY + 1, 300:400] = 0.0  # no repulsion or attraction
+    sums[: flocking.FY + 1, 400:420] = 0.0  # nothing at all
+    sums[: flocking.FY + 1, 420:440] = 1e-300  # the squares underflow
+    sums[: flocking.FY + 1, 440:460] = 1e200  # the squares overflow
+    theta = rng.uniform(-math.pi, math.pi, n)
+    u, v = np.cos(theta), np.sin(theta)
+    turns = np.zeros((3, n))
+    turns[0] = np.where(rng.random(n) < 0.8, rng.uniform(-0.05, 0.05, n), 0.0)
+    turns[1], turns[2] = np.cos(turns[0]), np.sin(turns[0])
+    scale_back = 2.0**-4
+    for c_speed, v_max in ((0.1, 0.1), (0.0, 1e300), (2.0, 0.5)):
+        out = np.full((engine.NFOLLOW, n), np.nan)
+        engine.follower_velocities(sums, u, v, turns, c_speed, scale_back, v_max, out, 0, n)
+        assert np.isin(out[engine.EXACT], (0.0, 1.0)).all()
+        left = 0
+        for p in range(n):
+            sa, ca, fx, fy = (float(t) for t in sums[: flocking.FY + 1, p])
+            want = scalar_stage(sa, ca, fx, fy, float(u[p]), float(v[p]), float(turns[0, p]),
+                                c_speed, scale_back, v_max)  # fmt: skip
+            assert (out[engine.EXACT, p] == 1.0) == (want is not None), p
+            if want is None:
+                left += 1
+                continue
+            got = (out[engine.A, p], out[engine.B, p], out[engine.VX, p], out[engine.VY, p])
+            assert got == want, p
+        assert 40 <= left < n // 4  # the tiny and huge sums (and, at c_speed = 0, no velocity)
+        # A chunk: drones p0:p1, their turns and outputs from column 0.
+        part = np.full((engine.NFOLLOW, 600), np.nan)
+        turns_part = turns[:, 100:700].copy()
+        engine.follower_velocities(sums, u, v, turns_part, c_speed, scale_back, v_max, part,
+                                   100, 700)  # fmt: skip
+        assert np.array_equal(part, out[:, 100:700], equal_nan=True)
+
+
+@pytest.mark.parametrize("box", [0.0, 17.0])
+def test_a_flight_of_several_chunks_is_the_oracles(box):
+    # The velocity stage takes its followers engine.CHUNK drones at a time:
+    # three chunks and a part one, step by step against the numpy oracle.
+    n = 2 * engine.CHUNK + engine.CHUNK // 2 + 3
+    params = FlockingParams(agents=n, informed=2, noise=0.3, boundary="periodic" if box else "open",
+                            box=box or None)  # fmt: skip
+    side = box or 16.0
+    scenario = Scenario(path=ConstantHeading(0.4), laps=0, max_steps=4,
+                        start_region=(0.0, 0.0, np.nextafter(side, 0.0), np.nextafter(side, 0.0)),
+                        informed_start=(0.5 * side, 0.5 * side))  # fmt: skip
+    r = run_flight(params, scenario, seed=2, record_every=1)
+    oracle.check_flight(r, params, scenario, 1e-10)
+
+
+def test_length_is_hypot_to_a_rounding_and_hypot_itself_out_of_range():
+    rng = np.random.default_rng(11)
+    a = 10.0 ** rng.uniform(-280, 280, 20000) * rng.choice([-1.0, 1.0], 20000)
+    b = a * 10.0 ** rng.uniform(-20, 20, 20000)
+    length = engine._length.py_func
+    for ai, bi in zip(a.tolist(), b.tolist(), strict=True):
+        h = math.hypot(ai, bi)
+        got = length(ai, bi)
+        q = ai * ai + bi * bi
+        if 2.0**-960 < q < 2.0**960:
+            assert abs(got - h) <= np.spacing(h), (ai, bi)
+        else:
+            assert got == h, (ai, bi)
+    assert engine._length(3.0, 4.0) == 5.0
+    assert engine._length(0.0, 0.0) == 0.0
+    assert engine._length(1e-200, 1e-200) == math.hypot(1e-200, 1e-200)
