@@ -168,6 +168,12 @@ def _signature(command: str) -> inspect.Signature:
     return inspect.Signature(params, return_annotation=None)
 
 
+def _given(command: str, given: dict[str, Any], *keys: str) -> tuple[Any, ...]:
+    """The options ``keys`` of ``command``, each default filled in (built once)."""
+    values = _defaults(command, given)
+    return tuple(values[k] for k in keys)
+
+
 def _defaults(command: str, given: dict[str, Any]) -> dict[str, Any]:
     """The options given, and the table's default for each one that was not."""
     return {name: option_table.default(command, name) if value is None else value
@@ -1047,9 +1053,8 @@ def _animate(options: dict[str, Any]) -> None:
 
     A 3D recording is drawn as 3D arrows in the cube, in a fixed view or (--rotate) a turning one.
     """
-    trajectory, output, trial, stride, fps, rotate, quiet = (
-        _defaults("animate", options)[k]
-        for k in ("trajectory", "output", "trial", "stride", "fps", "rotate", "quiet")
+    trajectory, output, trial, stride, fps, rotate, quiet = _given(
+        "animate", options, "trajectory", "output", "trial", "stride", "fps", "rotate", "quiet"
     )
     from flocknav.animation import animate as render
     from flocknav.animation import check_output, check_rotate
@@ -1080,9 +1085,8 @@ animate = app.command("animate")(_command("animate", _animate))
 
 def _view(options: dict[str, Any]) -> None:
     """Write a recorded run as one self-contained HTML page: a player that opens offline."""
-    trajectory, output, trial, every, max_frames, title, max_size = (
-        _defaults("view", options)[k]
-        for k in ("trajectory", "output", "trial", "every", "max_frames", "title", "max_size")
+    trajectory, output, trial, every, max_frames, title, max_size = _given(
+        "view", options, "trajectory", "output", "trial", "every", "max_frames", "title", "max_size"
     )
     from flocknav.viewer import PageTooLargeError, ViewOptions, check_output, write_view
 
@@ -1111,12 +1115,9 @@ view = app.command("view")(_command("view", _view))
 
 def _reproduce(options: dict[str, Any]) -> None:
     """Rerun the paper's experiments: NAME.parquet, NAME.json, NAME.png and report.md in OUT."""
-    names, quick, trials, seed, workers, out, quiet = (
-        _defaults("reproduce", options)[k]
-        for k in ("names", "quick", "trials", "seed", "workers", "out", "quiet")
+    names, quick, trials, seed, workers, out, quiet = _given(
+        "reproduce", options, "names", "quick", "trials", "seed", "workers", "out", "quiet"
     )
-    import time
-
     from flocknav.experiments import EXPERIMENTS, Settings, resolve_names, write_outcome
     from flocknav.experiments.report import write_report
 
@@ -1267,8 +1268,10 @@ def check_scheduler(address: str) -> None:
 
 
 def _dask_executor(address: str, workers: int | None) -> Any:
-    """A concurrent.futures executor on a Dask cluster (``local`` starts a LocalCluster)."""
-    check_scheduler(address)
+    """A concurrent.futures executor on a Dask cluster (``local`` starts a LocalCluster).
+
+    ``address`` has passed :func:`check_scheduler` (both callers check it before any work).
+    """
     require("scheduler", "cluster", "distributed")
     from distributed import Client
 
@@ -1294,11 +1297,10 @@ def _sweep(options: dict[str, Any]) -> None:
     SIGINT or SIGTERM stops it at once (exit status 130 or 143), keeping the
     finished chunks: the same command resumes.
     """
-    config, out, workers, scheduler, quiet = (
-        _defaults("sweep", options)[k] for k in ("config", "out", "workers", "scheduler", "quiet")
+    config, out, workers, scheduler, quiet = _given(
+        "sweep", options, "config", "out", "workers", "scheduler", "quiet"
     )
     import signal
-    import time
 
     from flocknav.sweeps import check_size, load_spec, pending, plan_workers, sweep
 
@@ -1364,9 +1366,7 @@ sweep = app.command("sweep")(_command("sweep", _sweep))
 
 def _plot(options: dict[str, Any]) -> None:
     """Draw a recorded run's natural figure without rerunning it."""
-    trajectory, output, trial = (
-        _defaults("plot", options)[k] for k in ("trajectory", "output", "trial")
-    )
+    trajectory, output, trial = _given("plot", options, "trajectory", "output", "trial")
     from flocknav.trajectory import Trajectory
 
     try:
