@@ -215,3 +215,54 @@ def test_a_stopped_reproduce_keeps_the_finished_experiments(tmp_path):
     assert "stopped by SIGTERM during hierarchy" in err
     assert "run flocknav reproduce hierarchy for the rest" in err
     assert (out / "report.md").exists() and not (out / "hierarchy.json").exists()
+
+
+def _capped_means(frame, keys, cap):
+    """Mean k_con per point from the raw rows, a run that never converged counted as ``cap``."""
+    k = frame["k_con"].where(frame["converged"], cap).astype(float)
+    return k.groupby([frame[c] for c in keys]).mean().to_dict()
+
+
+def test_3d_summaries_agree_with_their_rows(results):
+    """The 3D experiments' JSON summaries are what their Parquet rows give."""
+    kbeta = json.loads((results / "3d-kbeta.json").read_text())
+    rows = pd.read_parquet(results / "3d-kbeta.parquet")
+    means = _capped_means(rows, ["dim_value", "k_beta_value"], kbeta["max_steps"])
+    assert kbeta["boxes"] == {"2": 7.0, "3": 4.028}
+    for d in (2, 3):
+        part = kbeta[f"{d}d"]
+        got = {p["k_beta"]: p["mean_capped"] for p in part["points"]}
+        assert got == pytest.approx({b: m for (dd, b), m in means.items() if dd == d})
+        assert part["optimum"] == min(got, key=got.__getitem__)
+        assert part["optimum_mean"] == pytest.approx(min(got.values()))
+        assert part["k_beta_1_mean"] == pytest.approx(got[1.0])
+        assert part["gain_over_k_beta_1"] == pytest.approx(1 - min(got.values()) / got[1.0])
+        assert part["spread"] == pytest.approx(max(got.values()) / min(got.values()))
+        assert set(rows.loc[rows["dim_value"] == d, "dim"]) == {d}
+    table = json.loads((results / "3d-table1.json").read_text())
+    rows = pd.read_parquet(results / "3d-table1.parquet")
+    for row in table:
+        mine = rows[(rows["agents"] == row["agents"]) & (rows["model"] == row["model"])]
+        assert len(mine) == row["trials"] and set(mine["dim"]) == {3}
+        converged = mine.loc[mine["converged"], "k_con"]
+        assert row["converged_fraction"] == pytest.approx(len(converged) / len(mine))
+        if len(converged):
+            assert row["mean"] == pytest.approx(converged.mean())
+            assert row["ratio_to_2d"] == pytest.approx(row["mean"] / row["paper_2d_mean"])
+    radius = json.loads((results / "3d-radius.json").read_text())
+    rows = pd.read_parquet(results / "3d-radius.parquet")
+    means = _capped_means(rows, ["radius_value"], radius["k_max"])
+    got = {p["radius"]: p["mean_capped"] for p in radius["points"]}
+    assert got == pytest.approx(means)
+    assert radius["optimal_radius"] == min(got, key=got.__getitem__)
+    avoid = json.loads((results / "3d-avoid.json").read_text())
+    rows = pd.read_parquet(results / "3d-avoid.parquet")
+    for d in (2, 3):
+        for on in (True, False):
+            mine = rows[(rows["dim_value"] == d) & (rows["regulation_value"] == on)]
+            s = avoid[f"{d}d-{'on' if on else 'off'}"]
+            assert len(mine) == avoid["trials"] and set(mine["dim"]) == {d}
+            assert s["dis_mean"] == pytest.approx(mine["dis_0"].mean())
+            assert s["closest_approach_min"] == pytest.approx(mine["closest_approach_0"].min())
+            assert s["followers_mean"] == pytest.approx(mine["followers"].mean())
+            assert s["drone_collisions"] == mine["drone_collisions"].sum()

@@ -474,6 +474,9 @@ SHORT = ["tune", "align", "--set", "agents=20", "--set", "max_steps=20", "--tria
 def test_optunas_own_warnings_stay_inside_the_tuning(recwarn, tmp_path, sampler):
     # Nobody converges in 20 steps: every evaluation is equal, and so are the
     # importances of the three tuned keys that the figure asks Optuna for.
+    import warnings
+
+    filters_before = list(warnings.filters)
     fig = tmp_path / "t.png"
     result = runner.invoke(app, [*SHORT, "--params", "k_alpha,k_beta,radius", "--budget", "4",
                                  "--plot", str(fig), "--sampler", sampler])  # fmt: skip
@@ -481,11 +484,11 @@ def test_optunas_own_warnings_stay_inside_the_tuning(recwarn, tmp_path, sampler)
     optuna_said = [str(w.message) for w in recwarn if "optuna" in w.filename
                    or "quantiles" in str(w.message)]  # fmt: skip
     assert optuna_said == [] and fig.exists()
-    # Not a global filter: a warning of the user's own still shows.
-    import warnings
-
-    with pytest.warns(UserWarning, match="the user's own"):
-        warnings.warn("the user's own", UserWarning, stacklevel=1)
+    # Not a global filter: the warning filters are as they were, and a warning of the
+    # user's own still reaches them.
+    assert warnings.filters == filters_before
+    warnings.warn("the user's own", UserWarning, stacklevel=1)
+    assert [str(w.message) for w in recwarn][-1] == "the user's own"
 
 
 def test_the_figure_of_a_short_study_does_not_warn_from_a_fresh_process(tmp_path):
