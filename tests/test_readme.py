@@ -88,3 +88,28 @@ def test_cluster_how_to_uses_options_that_exist():
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert any(d.startswith("distributed") for d in extras["optional-dependencies"]["cluster"])
     assert "pip install 'flocknav[cluster]'" in "\n".join(lines)
+
+
+def test_readme_3d_table_rows_at_n_101_and_201():
+    """The README's 3D Table 1 (``reproduce 3d-table1``: trial i of a cell is
+    ``run_trial(params, seed=0, trial=i)``) at N = 101 and 201, recomputed; N = 501
+    is left to the experiment (it would take a minute here)."""
+    from flocknav import AlignmentParams, run_trials
+    from flocknav.params import MODELS, box_for_density
+
+    cell = r" \| ([\d.]+)"
+    rows = re.findall(r"^\| (\d+) \(([\d.]+)\)" + 4 * cell + "\u00d7", README, flags=re.M)
+    assert [r[0] for r in rows] == ["101", "201", "501"]
+    for agents, box, *means, ratio in rows[:2]:
+        n = int(agents)
+        assert f"{box_for_density(n, dim=3):.3f}" == box
+        got = {}
+        for model, shown in zip(MODELS, means, strict=True):
+            params = AlignmentParams.for_model(model, agents=n, box=box_for_density(n, dim=3),
+                                               dim=3)  # fmt: skip
+            k = run_trials(params, trials=100, seed=0).to_frame()["k_con"]
+            assert k.notna().all(), (n, model)  # all 100 converge
+            got[model] = k.mean()
+            assert abs(got[model] - float(shown)) <= 0.05 + 1e-9, (n, model)  # shown to 0.1
+        assert f"{got['vem-alpha'] / got['wvem']:.1f}" == ratio
+    assert "converges in all 100 trials: mean k_con 117.8" in README.replace("\n", " ")
