@@ -37,6 +37,7 @@ from flocknav.state import (
     check_given,
     consistency_3d,
     initial_state_3d,
+    paper_draws,
     paper_initial_state,
     polarisation_3d,
     wrap_angle,
@@ -534,19 +535,9 @@ class _PaperTrials:
     def __call__(self, trial: int) -> tuple[Any, ...]:
         """Trial ``trial``: ``paper_initial_state`` and :func:`advance`, without
         the checks that the batch did once."""
-        params = self.params
-        n, box, m = params.agents, params.box, params.informed
         stream = np.random.SeedSequence(self.seed, spawn_key=(trial,))  # trial_seed
         rng = np.random.Generator(np.random.PCG64(stream))  # default_rng
-        x = rng.uniform(0.0, box, n)
-        y = rng.uniform(0.0, box, n)
-        if params.boundary == "periodic":
-            x[x >= box] = 0.0
-            y[y >= box] = 0.0
-        theta = wrap_angle(rng.uniform(0.0, 2 * math.pi, n))
-        x[:m] = 0.0
-        y[:m] = 0.0
-        theta[:m] = self.start_heading
+        x, y, theta = paper_draws(self.params, rng, self.start_heading)
         return x, y, theta, self.engine.run(x, y, theta, self.alpha, self.demanded, rng)
 
     def results(self, raw: list[Any]) -> list[TrialResult]:

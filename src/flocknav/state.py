@@ -72,20 +72,29 @@ def paper_initial_state(params: AlignmentParams, rng: np.random.Generator) -> St
     reference heading. Nothing else is drawn, so a trial's stream is fully
     determined by its seed.
     """
-    n = params.agents
-    x = rng.uniform(0.0, params.box, n)
-    y = rng.uniform(0.0, params.box, n)
-    if params.boundary == "periodic":  # uniform() can round up to L itself
-        x[x >= params.box] = 0.0
-        y[y >= params.box] = 0.0
-    theta = wrap_angle(rng.uniform(0.0, 2 * math.pi, n))
-    alpha = np.zeros(n, dtype=bool)
+    x, y, theta = paper_draws(params, rng, wrap_angle(np.array(params.reference)))
+    alpha = np.zeros(params.agents, dtype=bool)
     alpha[: params.informed] = True
-    x[alpha] = 0.0
-    y[alpha] = 0.0
-    theta[alpha] = wrap_angle(np.array(params.reference))
     demanded = np.where(alpha, theta, 0.0)
     return State(np.column_stack([x, y]), theta, alpha, demanded)
+
+
+def paper_draws(
+    params: AlignmentParams, rng: np.random.Generator, start_heading: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y and the headings of :func:`paper_initial_state` (the informed drones
+    0 .. informed-1 at (0, 0) with ``start_heading``, the wrapped reference)."""
+    n, box, m = params.agents, params.box, params.informed
+    x = rng.uniform(0.0, box, n)
+    y = rng.uniform(0.0, box, n)
+    if params.boundary == "periodic":  # uniform() can round up to L itself
+        x[x >= box] = 0.0
+        y[y >= box] = 0.0
+    theta = wrap_angle(rng.uniform(0.0, 2 * math.pi, n))
+    x[:m] = 0.0
+    y[:m] = 0.0
+    theta[:m] = start_heading
+    return x, y, theta
 
 
 def check_given(kind: type[Any], params: Any, state: Any) -> None:
