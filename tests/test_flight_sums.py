@@ -145,6 +145,49 @@ def test_pair_pass_property(n, box, seed, safety):
     check_pass(x, y, rng.uniform(-math.pi, math.pi, n), rng.uniform(0.5, 10.0, n), box, safety)
 
 
+@pytest.mark.parametrize("box", [0.0, 8.0])
+def test_pairs_at_the_exact_bounds_of_the_ranges(box):
+    """Pairs exactly at, and a rounding beyond, the bounds of the pair pass's tests.
+
+    A-B at ``d^2 = r_att^2 (1 + 2^-52)``: beyond r_att^2 = r_align^2 = reach^2
+    = 1, but ``sqrt(d^2)`` rounds to 1 = r_att, and the forces' test is on d:
+    attracted, not aligned, not within reach. C-D at ``d^2 = 1`` exactly: aligned,
+    attracted and within reach (the closest pair). G-H at exactly the safety
+    distance: not closer than it. In the box (shifted by -2.5 in x) A-B and G-H
+    are periodic images of each other across x = 0.
+    """
+    e = 2.0**-26
+    x = np.array([2.0, 3.0, 5.0, 5.0, 2.0, 2.0]) - (2.5 if box else 0.0)
+    y = np.array([2.0, 2.0 + e, 5.0, 6.0, 4.0, 4.125])
+    x = np.where(x < 0.0, x + box, x)
+    assert (3.0 - 2.0) ** 2 + ((2.0 + e) - 2.0) ** 2 == 1.0 + 2.0**-52
+    assert math.sqrt(1.0 + 2.0**-52) == 1.0
+    theta = np.array([0.3, 1.2, -0.4, 2.0, 0.1, -2.5])
+    for safety, pairs in ((0.125, (4, 5)), (0.0, ())):
+        keep = [i for i in range(6) if i not in (4, 5) or pairs]
+        check_pass(x[keep], y[keep], theta[keep], np.ones(len(keep)), box, safety=safety)
+    reach = 1.0
+    s, ids, grid, start, brute = sorted_state(x, y, theta, box, reach)
+    assert not brute or box == 0.0
+    out = np.full((flocking.NSUM, 6), np.nan)
+    best2 = flocking.all_sums(s, s[U].copy(), s[V].copy(), box, grid, start, brute, R_ALIGN**2,
+                              FORCES, reach**2, 0.125**2, math.inf, out)  # fmt: skip
+    at = {int(i): int(np.flatnonzero(ids == i)[0]) for i in range(6)}
+    a, c, g = at[0], at[2], at[4]
+    assert out[flocking.FX, a] > 0.0  # attracted towards B (at larger x)
+    assert out[flocking.SA, a] == 0.0 and out[flocking.CA, a] == 0.0  # but not aligned
+    assert out[flocking.CA, c] == s[U, at[3]] and out[flocking.SA, c] == s[V, at[3]]
+    assert out[flocking.FY, c] > 0.0  # attracted towards D (d = r_att)
+    assert out[flocking.CLOSE, g] == 1.0  # itself only: H is at the safety distance
+    assert best2 == 0.125**2  # G-H, within reach
+    # Without G and H, the closest pair within reach is C-D at exactly reach^2.
+    s, ids, grid, start, brute = sorted_state(x[:4], y[:4], theta[:4], box, reach)
+    out = np.full((flocking.NSUM, 4), np.nan)
+    best2 = flocking.all_sums(s, s[U].copy(), s[V].copy(), box, grid, start, brute, R_ALIGN**2,
+                              FORCES, reach**2, 0.0, math.inf, out)  # fmt: skip
+    assert best2 == 1.0
+
+
 # --- Followers' velocities ---------------------------------------------------------------
 
 LO, HI = 2.0**-960, 2.0**960  # where a length is sqrt(a^2 + b^2), not hypot
