@@ -13,8 +13,9 @@
 4. Faults, 5. swarm metrics (numpy, networkx), 6. radio (total loss, a delay
    and loss against a numpy oracle given the engine's own loss decisions,
    sigma 0, the sensing noise's law), 7. N controllers (flocknav.control in
-   3D) flown drone by drone against the engine to 1e-12, 8. bad input and
-   the command line.
+   3D) flown drone by drone against the engine to 1e-12 (with the radio, and
+   with a_max and omega_max binding often), 8. bad input and the command
+   line.
 """
 
 from __future__ import annotations
@@ -652,7 +653,8 @@ def test_sensing_noise_reaches_the_3d_flight():
 # --- 7. the controller in 3D against the engine --------------------------------------------
 
 
-def fly_controllers3(params, scenario, steps, seed=0, trial=0, radio=False, counts=None):
+def fly_controllers3(params, scenario, steps, seed=0, trial=0, radio=False, counts=None,
+                     state=None):  # fmt: skip
     """One 3D controller a drone, flown drone by drone in Python, for ``steps`` steps.
 
     Ideal communication, or (``radio``) the engine's channel: its loss decisions,
@@ -660,14 +662,20 @@ def fly_controllers3(params, scenario, steps, seed=0, trial=0, radio=False, coun
     keep the nearest ``max_neighbours`` themselves); ``counts`` (a list) then gets
     each step's (delivered, lost) messages in range. The noise: the trial's own
     (c, phi) draws. Returns positions and headings (steps + 1, N, 3) and the
-    layers (steps, N).
+    layers (steps, N). ``state``: a FlightState to start from (its velocities too;
+    the rng then draws no start, as run_flight's).
     """
     config = DroneConfig.from_params(params)
     rng = np.random.default_rng(trial_seed(seed, trial))
-    pos, e = initial_flock(params, scenario, rng)
     n = params.agents
+    vel = [None] * n
+    if state is None:
+        pos, e = initial_flock(params, scenario, rng)
+    else:
+        pos, e = state.positions, state.headings
+        vel = [None] * n if state.velocities is None else [tuple(v) for v in state.velocities]
     missions = [Mission.from_scenario(scenario, i < params.informed) for i in range(n)]
-    drones = [DroneState.start(i, pos[i], e[i], missions[i]) for i in range(n)]
+    drones = [DroneState.start(i, pos[i], e[i], missions[i], vel[i]) for i in range(n)]
     key = radio_key(rng) if radio else 0
     delay = params.delay if radio else 0
     box = float(params.box or 0.0)
@@ -814,7 +822,21 @@ RADIO = {
         ),
         PERIODIC,
     ),
-}
+    # With the dynamics' bounds (binding often), as the 2D ones of tests/test_control.py.
+    "loss-binding": (FlockingParams(dim=3, p_loss=0.3, a_max=0.005, omega_max=0.05),
+                     navigation_scenario(3)),
+    "delay-a-max": (FlockingParams(dim=3, delay=3, a_max=0.005), navigation_scenario(3)),
+    "everything-dynamics-city-off": (
+        FlockingParams(dim=3, regulation=False, p_loss=0.3, delay=1, max_neighbours=5,
+                       sigma_pos=0.02, sigma_heading=0.05, a_max=0.01, omega_max=0.1, dt=0.8),
+        CITY,
+    ),
+    "periodic-binding": (
+        replace(PERIODIC_PARAMS, agents=20, p_loss=0.2, delay=2, max_neighbours=6,
+                sigma_pos=0.03, sigma_heading=0.02, a_max=0.005, omega_max=0.05),
+        PERIODIC,
+    ),
+}  # fmt: skip
 
 
 @pytest.mark.parametrize("case", list(RADIO))
@@ -835,6 +857,74 @@ def test_3d_controllers_with_the_engines_radio_fly_the_engines_flight(case):
     ideal = _run(replace(params, p_loss=0.0, delay=0, max_neighbours=None, sigma_pos=0.0,
                          sigma_heading=0.0), scenario, steps, seed=3, trial=1)  # fmt: skip
     assert np.abs(ideal.recording.positions - got.recording.positions).max() > 1e-6
+
+
+DYNAMICS = {
+    "binding": (FlockingParams(dim=3, a_max=0.005, omega_max=0.05), navigation_scenario(3)),
+    "a-max": (FlockingParams(dim=3, a_max=0.005), navigation_scenario(3)),
+    "omega-max": (FlockingParams(dim=3, omega_max=0.05), navigation_scenario(3)),
+    "helix-mild-dt": (FlockingParams(dim=3, informed=2, a_max=0.02, omega_max=0.3, dt=0.5),
+                      SPIRAL),
+    "city-along-surfaces": (FlockingParams(dim=3, noise=0.3, a_max=0.005, omega_max=0.06), CITY),
+    "city-regulation-off": (FlockingParams(dim=3, regulation=False, a_max=0.01,
+                                           omega_max=0.1), CITY),
+    "periodic": (replace(PERIODIC_PARAMS, a_max=0.005, omega_max=0.05), PERIODIC),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(DYNAMICS))
+def test_3d_controllers_with_dynamics_fly_the_engines_flight(case):
+    params, scenario = DYNAMICS[case]
+    steps = 250
+    rec = _run(params, scenario, steps, seed=3, trial=1).recording
+    pos, head, layers = fly_controllers3(params, scenario, steps, seed=3, trial=1)
+    box = float(params.box or 0.0)
+    _agree(pos, head, layers, rec, box, steps)
+    # The bounds hold at every step, and bind (the informed drone's too).
+    d = np.diff(pos, axis=0)
+    if box:
+        d -= box * np.round(d / box)
+    v = np.concatenate([min(params.speed, params.v_max) * head[:1], d])
+    change = np.linalg.norm(np.diff(v, axis=0), axis=-1)
+    turn = _angles(v[:-1], v[1:])
+    dv_max = params.a_max * params.dt
+    assert (change <= dv_max + 1e-12).all() and (turn <= params.omega_max + 1e-12).all()
+    cut = np.isclose(change, dv_max, rtol=0, atol=1e-12)
+    turned = np.isclose(turn, params.omega_max, rtol=0, atol=1e-12)
+    assert cut.sum() >= (50 if params.a_max < math.inf else 0), cut.sum()
+    assert turned.sum() >= (5 if params.omega_max < math.pi else 0), turned.sum()
+    assert cut[:, 0].sum() + turned[:, 0].sum() >= 10  # alpha drones obey them too
+    free = _run(replace(params, a_max=math.inf, omega_max=math.pi), scenario, steps, seed=3,
+                trial=1)  # fmt: skip
+    assert np.abs(free.recording.positions - rec.positions).max() > 1e-3
+
+
+@pytest.mark.parametrize(
+    ("a_max", "axis"), [(math.inf, (1.0, 0.0, 0.0)), (0.15, (1.0, 0.0, 0.0)), (0.15, (0, 0, 1.0))]
+)
+def test_3d_controllers_turn_an_exactly_opposite_velocity_as_the_engine(a_max, axis):
+    """Every drone starts flying backwards, -0.1 ``axis``, heading ``axis``: the informed
+    drone's desired velocity (along ``axis``, after the a_max step 0.05 ``axis``) is exactly
+    opposite v(0): turned about +z (counter-clockwise), or for ``axis`` z towards +x."""
+    params = FlockingParams(dim=3, noise=0.0, a_max=a_max, omega_max=0.3)
+    axis = np.array(axis, dtype=float)
+    up = Waypoints(((0.5, 0.5, 50.0), (0.5, 0.5, 90.0)), closed=False)  # exactly +z from the start
+    scenario = Scenario(path=up if axis[2] else ConstantHeading(0.0),
+                        informed_start=(0.5, 0.5, 0.5),
+                        start_region=(0.0, 0.0, 0.0, 1.5, 1.5, 1.5), max_steps=80,
+                        laps=0)  # fmt: skip
+    pos, _ = initial_flock(params, scenario, np.random.default_rng(5))
+    n = params.agents
+    zeros = np.zeros(n, np.int64)
+    state = FlightState(pos, np.tile(axis, (n, 1)), zeros, zeros, np.tile(-0.1 * axis, (n, 1)))
+    steps = 80
+    rec = _run(params, scenario, steps, state=state).recording
+    got, head, layers = fly_controllers3(params, scenario, steps, seed=2, trial=5, state=state)
+    _agree(got, head, layers, rec, 0.0, steps)
+    speed = 0.1 if a_max == math.inf else 0.05
+    q = np.array([0.0, -1.0, 0.0]) if axis[2] == 0.0 else np.array([1.0, 0.0, 0.0])
+    want = speed * (-math.cos(0.3) * axis + math.sin(0.3) * q)
+    np.testing.assert_allclose(got[1, 0] - got[0, 0], want, rtol=0, atol=1e-15)
 
 
 def test_a_3d_controller_senses_the_3d_obstacles():
@@ -932,8 +1022,8 @@ def test_a_3d_controller_senses_the_3d_obstacles():
             "turn: got 0.3, must be a pair",
         ),
         (
-            lambda: DroneConfig.from_params(FlockingParams(dim=3, a_max=0.01)),
-            "a_max: got 0.01, must be inf",
+            lambda: DroneState.start(0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0), velocity=(0.1, 0.0)),
+            "velocity: got (0.1, 0.0), must be 3 numbers (vx, vy, vz) like the drone",
         ),
     ],
 )

@@ -14,6 +14,11 @@
    against the engine's flight, to 1e-12, and its message counts exactly.
 4. The doc's examples run, the controller imports no numba, bad input is
    refused in one line.
+5. Dynamics (a_max, omega_max; docs/realworld.md section 2): N controllers
+   against the engine's flight to 1e-12 with the bounds binding often, ideal
+   (above) and with the radio (the RADIO cases), an exactly opposite v(0);
+   ``bounded_velocity`` against a numpy oracle of the docs' rule and the
+   engines' kernels, and a property test that the bounds hold.
 """
 
 from __future__ import annotations
@@ -24,10 +29,11 @@ import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from flocknav import RunParams, trial_seed
 from flocknav.control import (
@@ -38,12 +44,14 @@ from flocknav.control import (
     Reading,
     announce,
     arrives,
+    bounded_velocity,
     received,
     relay,
     sense,
     step,
 )
 from flocknav.navigation import (
+    FlightState,
     FlockingParams,
     Scenario,
     avoidance_scenario,
@@ -63,19 +71,30 @@ def wrap(t):
     return (np.asarray(t) + np.pi) % (2 * np.pi) - np.pi
 
 
-def start(params, scenario, seed, trial):
-    """The trial's rng, standing after the initial state's draws, and the controllers' states."""
+def start(params, scenario, seed, trial, state=None):
+    """The trial's rng, standing after the initial state's draws, and the controllers' states.
+
+    ``state``: a :class:`FlightState` to start from instead (its velocities
+    too; the rng then draws nothing first, as run_flight's).
+    """
     rng = np.random.default_rng(trial_seed(seed, trial))
-    pos, theta = initial_flock(params, scenario, rng)
+    velocities = [None] * params.agents
+    if state is None:
+        pos, theta = initial_flock(params, scenario, rng)
+    else:
+        pos, theta = state.positions, state.headings
+        if state.velocities is not None:
+            velocities = [tuple(v) for v in state.velocities]
+    missions = [Mission.from_scenario(scenario, i < params.informed) for i in range(params.agents)]
     drones = [
-        DroneState.start(i, pos[i], theta[i], Mission.from_scenario(scenario, i < params.informed))
+        DroneState.start(i, pos[i], theta[i], missions[i], velocities[i])
         for i in range(params.agents)
     ]
     return rng, drones
 
 
 def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay=0, radio=False,
-                    counts=None):  # fmt: skip
+                    counts=None, state=None):  # fmt: skip
     """Fly one controller a drone, drone by drone, for ``steps`` steps.
 
     ``arrive[k, i, j]``: at step k drone i receives drone j's messages of step
@@ -85,10 +104,10 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
     controllers use ``params.max_neighbours``); ``counts`` (a list) then gets
     each step's (delivered, lost) messages in range. Returns positions
     (steps + 1, N, 2), headings (steps + 1, N) and the layers of steps 0 ..
-    steps - 1 (steps, N).
+    steps - 1 (steps, N). ``state``: the flight's start (None: drawn).
     """
     config = DroneConfig.from_params(params)
-    rng, drones = start(params, scenario, seed, trial)
+    rng, drones = start(params, scenario, seed, trial, state)
     n = params.agents
     key = radio_key(rng) if radio else 0
     if radio:
@@ -166,9 +185,9 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
     return np.array(positions), np.array(headings), np.array(layers)
 
 
-def engine_flight(params, scenario, steps, seed=0, trial=0):
+def engine_flight(params, scenario, steps, seed=0, trial=0, state=None):
     run = RunParams(threshold=None, max_steps=steps, record_every=1)
-    return run_flight(params, scenario, seed=seed, trial=trial, run=run).recording
+    return run_flight(params, scenario, seed=seed, trial=trial, run=run, state=state).recording
 
 
 OPEN_PATH = Scenario(
@@ -394,7 +413,23 @@ RADIO = {
         ),
         PERIODIC,
     ),
-}
+    # The dynamics (section 5 below) with the radio: the bounds bind often.
+    "loss-binding": (FlockingParams(p_loss=0.3, a_max=0.005, omega_max=0.05),
+                     navigation_scenario()),
+    "delay-a-max": (FlockingParams(delay=3, a_max=0.005), navigation_scenario()),
+    "sensing-omega-max": (FlockingParams(sigma_pos=0.05, sigma_heading=0.1, omega_max=0.05),
+                          navigation_scenario()),
+    "everything-dynamics-avoid-off": (
+        FlockingParams(regulation=False, p_loss=0.3, delay=1, max_neighbours=5, sigma_pos=0.02,
+                       sigma_heading=0.05, a_max=0.01, omega_max=0.1, dt=0.8),
+        avoidance_scenario(),
+    ),
+    "periodic-binding": (
+        FlockingParams(boundary="periodic", box=4.0, agents=20, p_loss=0.2, delay=2,
+                       max_neighbours=6, sigma_pos=0.03, a_max=0.005, omega_max=0.05),
+        PERIODIC,
+    ),
+}  # fmt: skip
 
 
 @pytest.mark.parametrize("case", list(RADIO))
@@ -420,6 +455,246 @@ def test_controllers_with_the_engines_radio_fly_the_engines_flight(case):
     ideal = run_flight(replace(params, p_loss=0.0, delay=0, max_neighbours=None, sigma_pos=0.0,
                                sigma_heading=0.0), scenario, seed=3, trial=1, run=run)  # fmt: skip
     assert np.abs(ideal.recording.positions - rec.positions).max() > 1e-6
+
+
+# ---------------------------------------------------------------------------
+# 5. Dynamics (docs/realworld.md section 2): a_max and omega_max in the controller.
+
+BINDING = {"a_max": 0.005, "omega_max": 0.05}  # the bounds cut most steps' velocities
+
+DYNAMICS = {
+    "binding": (FlockingParams(**BINDING), navigation_scenario()),
+    "a-max": (FlockingParams(a_max=0.005), navigation_scenario()),
+    "omega-max": (FlockingParams(omega_max=0.05), navigation_scenario()),
+    "mild-dt": (FlockingParams(a_max=0.02, omega_max=0.3, dt=0.5), navigation_scenario()),
+    "avoid-regulation-on": (FlockingParams(a_max=0.005, omega_max=0.06), avoidance_scenario()),
+    "obstacles-off": (FlockingParams(regulation=False, a_max=0.01, omega_max=0.1), OBSTACLES),
+    "hops-3": (
+        FlockingParams(hops=3, hop_weights=(50.0, 16.0, 4.0, 1.0), **BINDING),
+        navigation_scenario(),
+    ),
+    "periodic": (FlockingParams(boundary="periodic", box=4.0, agents=20, **BINDING), PERIODIC),
+}
+
+
+def flown_velocities(pos, head, box, cap):
+    """v(k) of steps 0 .. K from the positions (minimum image): v(0) = cap along the heading."""
+    d = np.diff(pos, axis=0)
+    if box:
+        d -= box * np.round(d / box)
+    v0 = cap * np.stack([np.cos(head[0]), np.sin(head[0])], axis=-1)
+    return np.concatenate([v0[None], d])
+
+
+def angle_between(a, b):
+    """The angle between the vectors of the last axis, atan2(|a x b|, a . b)."""
+    if a.shape[-1] == 2:
+        cross = np.abs(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
+    else:
+        cross = np.linalg.norm(np.cross(a, b), axis=-1)
+    return np.arctan2(cross, (a * b).sum(-1))
+
+
+@pytest.mark.parametrize("case", list(DYNAMICS))
+def test_controllers_with_dynamics_fly_the_engines_flight(case):
+    params, scenario = DYNAMICS[case]
+    steps = 300
+    rec = engine_flight(params, scenario, steps, seed=3, trial=1)
+    pos, head, layers = fly_controllers(params, scenario, steps, seed=3, trial=1)
+    assert rec.positions.shape == pos.shape
+    box = float(params.box or 0.0)
+    assert oracle.rounded_position_error(pos, rec.positions, box).max() < TOL
+    assert np.abs(wrap(head - rec.headings)).max() < TOL
+    assert (layers == rec.layers[:steps]).all()
+    # The bounds hold at every step, and bind (the informed drone's too).
+    dv_max = params.a_max * params.dt
+    v = flown_velocities(pos, head, box, min(params.speed, params.v_max))
+    change = np.linalg.norm(np.diff(v, axis=0), axis=-1)
+    turn = angle_between(v[:-1], v[1:])
+    assert (change <= dv_max + 1e-12).all() and (turn <= params.omega_max + 1e-12).all()
+    cut = np.isclose(change, dv_max, rtol=0, atol=1e-12)
+    turned = np.isclose(turn, params.omega_max, rtol=0, atol=1e-12)
+    assert cut.sum() >= (100 if params.a_max < math.inf else 0), cut.sum()
+    assert turned.sum() >= (5 if params.omega_max < math.pi else 0), turned.sum()
+    assert cut[:, 0].sum() + turned[:, 0].sum() >= 10  # alpha drones obey them too
+    # The bounds matter: the flight without them is another one.
+    free = engine_flight(replace(params, a_max=math.inf, omega_max=math.pi), scenario, steps,
+                         seed=3, trial=1)  # fmt: skip
+    assert np.abs(free.positions - rec.positions).max() > 1e-3
+
+
+@pytest.mark.parametrize("a_max", [math.inf, 0.15])
+def test_an_exactly_opposite_velocity_turns_counter_clockwise_as_in_the_engine(a_max):
+    """Every drone starts flying backwards, (-0.1, 0) with heading 0: the informed drone's
+    desired (0.1, 0) (after the a_max step, (0.05, 0)) is exactly opposite v(0)."""
+    params = FlockingParams(noise=0.0, a_max=a_max, omega_max=0.3)
+    scenario = Scenario(path=ConstantHeading(0.0), informed_start=(0.5, 0.5),
+                        start_region=(0.0, 0.0, 1.5, 1.5), max_steps=100, laps=0)  # fmt: skip
+    pos, _ = initial_flock(params, scenario, np.random.default_rng(5))
+    n = params.agents
+    zeros = np.zeros(n, np.int64)
+    state = FlightState(pos, np.zeros(n), zeros, zeros, np.tile([-0.1, 0.0], (n, 1)))
+    steps = 100
+    rec = engine_flight(params, scenario, steps, state=state)
+    got, head, layers = fly_controllers(params, scenario, steps, state=state)
+    assert oracle.rounded_position_error(got, rec.positions, 0.0).max() < TOL
+    assert np.abs(wrap(head - rec.headings)).max() < TOL
+    assert (layers == rec.layers[:steps]).all()
+    # Counter-clockwise from (-1, 0) by omega_max, at the speed after the a_max step.
+    speed = 0.1 if a_max == math.inf else 0.05
+    first = got[1, 0] - got[0, 0]
+    want = speed * np.array([-math.cos(0.3), -math.sin(0.3)])
+    np.testing.assert_allclose(first, want, rtol=0, atol=1e-15)
+
+
+def oracle_bounded(desired, previous, heading, dv_max, omega_max):
+    """The dynamics' rule of docs/realworld.md section 2 (2D) and section 7 (3D), in numpy.
+
+    Returns the velocity and whether a bound cut the desired one.
+    """
+    vd, o, e = (np.array(a, dtype=float) for a in (desired, previous, heading))
+    change = vd - o
+    size = np.linalg.norm(change)
+    cut = size > dv_max
+    v = o + change * (dv_max / size) if cut else vd
+    r = o / np.linalg.norm(o) if np.linalg.norm(o) > 0 else e
+    if v.size == 2:
+        cross = r[0] * v[1] - r[1] * v[0]
+        angle = abs(np.arctan2(cross, r @ v))
+        # the side of v; exactly opposite (cross 0): counter-clockwise
+        q = (1.0 if cross >= 0 else -1.0) * np.array([-r[1], r[0]])
+    else:
+        cross = np.linalg.norm(np.cross(r, v))
+        angle = np.arctan2(cross, r @ v)
+        q = v - (v @ r) * r  # square to r, on v's side
+        if cross == 0:  # exactly opposite: z x r, or for r along z (1, 0, 0) (Duff's t1)
+            q = np.cross([0.0, 0.0, 1.0], r)
+            if not q.any():
+                q = np.array([1.0, 0.0, 0.0])
+    turned = (v.any() or False) and angle > omega_max
+    if turned:
+        q = q / np.linalg.norm(q)
+        v = np.linalg.norm(v) * (math.cos(omega_max) * r + math.sin(omega_max) * q)
+    return v, bool(cut or turned)
+
+
+def test_bounded_velocity_against_the_numpy_oracle():
+    rng = np.random.default_rng(17)
+    seen = {"cut": 0, "turned": 0, "free": 0}
+    for dim in (2, 3):
+        for k in range(400):
+            desired = rng.normal(0.0, 0.1, dim)
+            previous = rng.normal(0.0, 0.1, dim) if k % 7 else np.zeros(dim)
+            heading = rng.normal(size=dim)
+            heading /= np.linalg.norm(heading)
+            if k % 11 == 0:  # exactly opposite v(k), along an axis (along z too, in 3D)
+                previous = np.zeros(dim)
+                previous[k % dim] = 0.1 if k % 2 else -0.1
+                desired = -rng.uniform(0.5, 3.0) * previous
+            dv_max = [math.inf, 0.02, 0.2, 0.0][k % 4]
+            omega_max = [math.pi, 0.05, 1.0, 2.5, math.pi][k % 5]
+            want, changed = oracle_bounded(desired, previous, heading, dv_max, omega_max)
+            got, got_changed = bounded_velocity(desired, previous, heading, dv_max, omega_max)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+            assert got_changed == changed
+            seen["cut" if changed and dv_max < math.inf else "free"] += 1
+            if omega_max < math.pi and changed:
+                seen["turned"] += 1
+    assert min(seen.values()) >= 100, seen
+    # Exactly opposite in the plane: counter-clockwise; in 3D z x r, for r along z +x.
+    v, _ = bounded_velocity((-0.1, 0.0), (0.1, 0.0), (1.0, 0.0), math.inf, 0.3)
+    np.testing.assert_allclose(v, (0.1 * math.cos(0.3), 0.1 * math.sin(0.3)), atol=1e-17)
+    v, _ = bounded_velocity((0.0, 0.0, -0.1), (0.0, 0.0, 0.1), (0.0, 0.0, 1.0), math.inf, 0.3)
+    np.testing.assert_allclose(v, (0.1 * math.sin(0.3), 0.0, 0.1 * math.cos(0.3)), atol=1e-17)
+
+
+def test_bounded_velocity_is_the_engines_kernel():
+    from flocknav.kernels import engine, space3d
+
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        dim = 2 + k % 2
+        desired, previous = rng.normal(0.0, 0.1, (2, dim))
+        heading = rng.normal(size=dim)
+        heading /= np.linalg.norm(heading)
+        if k % 9 == 0:
+            previous = -desired
+        dv_max = [math.inf, 0.01, 0.1][k % 3]
+        om = [math.pi, 0.05, 0.7, 2.0][k % 4]
+        got, changed = bounded_velocity(desired, previous, heading, dv_max, om)
+        args = (dv_max, om < math.pi, om, math.cos(om), math.sin(om))
+        if dim == 2:
+            want = engine.bounded_velocity(*desired, *previous, *heading, *args)
+        else:
+            want = space3d.bounded_velocity3(tuple(desired), tuple(previous), tuple(heading),
+                                             *args)  # fmt: skip
+        np.testing.assert_allclose(got, want[:dim], rtol=0, atol=1e-17)
+        assert changed == want[dim]
+
+
+unit = st.floats(-1.0, 1.0, allow_subnormal=False)
+
+
+def direction(x):
+    """The unit vector along x (scaled first: tiny components neither underflow)."""
+    x = x / np.abs(x).max()
+    return x / np.linalg.norm(x)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    dim=st.sampled_from([2, 3]),
+    values=st.lists(unit, min_size=9, max_size=9),
+    dv_max=st.one_of(st.just(math.inf), st.floats(0.0, 2.0, allow_subnormal=False)),
+    omega_max=st.floats(1e-3, math.pi),
+    zero=st.booleans(),
+)
+def test_the_dynamics_bounds_hold(dim, values, dv_max, omega_max, zero):
+    desired = np.array(values[:dim])
+    previous = np.zeros(dim) if zero else np.array(values[3 : 3 + dim])
+    heading = np.array(values[6 : 6 + dim])
+    assume(np.linalg.norm(heading) > 1e-3)
+    heading /= np.linalg.norm(heading)
+    v, changed = bounded_velocity(desired, previous, heading, dv_max, omega_max)
+    v = np.array(v)
+    if not changed:
+        assert (v == desired).all()
+    assert np.linalg.norm(v - previous) <= dv_max * (1 + 1e-12) + 1e-15
+    r = direction(previous) if previous.any() else heading
+    if v.any():
+        assert angle_between(r, direction(v)) <= omega_max + 1e-12
+    # the speed cap holds: v lies between two velocities that respect it, or is turned
+    speed = max(np.linalg.norm(desired), np.linalg.norm(previous))
+    assert np.linalg.norm(v) <= speed * (1 + 1e-12)
+
+
+def test_the_command_carries_the_velocity_the_next_step_starts_from():
+    config = DroneConfig(noise=0.0, a_max=0.01, omega_max=0.2)
+    lead = DroneState.start(0, (0.0, 0.0), 0.0, Mission(knows_path=True, heading=math.pi / 2))
+    assert lead.velocity is None  # v(0): min(v0, v_max) along the heading
+    first = step(config, lead, announce(config, lead), [])
+    assert first.state.velocity == (first.vx, first.vy)
+    v, _ = bounded_velocity((0.0, 0.1), (0.1, 0.0), (1.0, 0.0), 0.01, 0.2)
+    assert (first.vx, first.vy) == v
+    # A drone passes its measured velocity: standing still, the turn is from its heading.
+    still = replace(lead, velocity=(0.0, 0.0))
+    command = step(config, still, announce(config, still), [])
+    assert math.hypot(command.vx, command.vy) == pytest.approx(0.01)
+    assert command.state.heading == pytest.approx(0.2)
+    # With no bound, the command is the one of before (and carries its velocity).
+    free = step(DroneConfig(noise=0.0), lead, announce(config, lead), [])
+    assert (free.vx, free.vy) == (pytest.approx(0.0, abs=1e-17), 0.1)
+    assert free.state.velocity == (free.vx, free.vy)
+    assert DroneConfig.from_params(FlockingParams(a_max=0.3, dt=0.5, omega_max=1.0)).dv_max == 0.15
+
+
+def test_the_realworld_docs_controller_example_runs(capsys):
+    text = (ROOT / "docs" / "realworld.md").read_text()
+    section = text[text.index("### The per-drone controller") :]
+    section = section[: section.index("\n## ")]
+    (code,) = code_blocks_of(section)
+    exec(compile(code, "docs/realworld.md", "exec"), {})
+    assert "within the bounds" in capsys.readouterr().out
 
 
 def test_a_lost_alpha_message_makes_a_gamma_drone():
@@ -465,8 +740,12 @@ def test_readings_of_a_real_sensor_replace_the_mission_obstacles():
     assert sense(me) == ()
 
 
+def code_blocks_of(text):
+    return re.findall(r"```python\n(.*?)```", text, flags=re.DOTALL)
+
+
 def code_blocks(path):
-    return re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.DOTALL)
+    return code_blocks_of(path.read_text())
 
 
 def test_the_docs_examples_run(capsys):
@@ -494,9 +773,26 @@ def test_the_controller_imports_no_numba():
         (lambda: DroneConfig(speed=math.nan), "speed: got nan, must be finite"),
         (lambda: DroneConfig(box=0.0), "box: got 0.0, must be > 0"),
         (lambda: DroneConfig(regulation=1), "regulation: got 1, must be true or false"),
+        (lambda: DroneConfig(a_max=0.0), "a_max: got 0.0, must be a number > 0 (inf: no bound)"),
+        (lambda: DroneConfig(a_max=math.nan), "a_max: got nan, must be a number > 0"),
+        (lambda: DroneConfig(omega_max=4.0), "omega_max: got 4.0, must be in (0, pi]"),
+        (lambda: DroneConfig(omega_max=0.0), "omega_max: got 0.0, must be in (0, pi]"),
+        (lambda: DroneConfig(dt=-1.0), "dt: got -1.0, must be > 0"),
         (
-            lambda: DroneConfig.from_params(SimpleNamespace(a_max=0.01)),  # (FlockingParams')
-            "a_max: got 0.01, must be inf",
+            lambda: DroneState.start(0, (0.0, 0.0), 0.0, velocity=(0.1, 0.0, 0.0)),
+            "velocity: got (0.1, 0.0, 0.0), must be 2 numbers (vx, vy) like the drone",
+        ),
+        (
+            lambda: DroneState(0, 0.0, 0.0, 1.0, 0.0, velocity=(math.inf, 0.0)),
+            "velocity: got inf, must be finite",
+        ),
+        (
+            lambda: bounded_velocity((0.1, 0.0), (0.0, 0.0), (1.0, 0.0), -1.0),
+            "dv_max: got -1.0, must be a number >= 0",
+        ),
+        (
+            lambda: bounded_velocity((0.1, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0), 1.0),
+            "previous: got (0.0, 0.0, 0.0), must be 2 numbers like desired",
         ),
         (lambda: DroneState(0, 0.0, 0.0, 2.0, 0.0), "u, v: got (2.0, 0.0), must be a unit vector"),
         (lambda: DroneState(-1, 0.0, 0.0, 1.0, 0.0), "drone: got -1, must be an integer >= 0"),

@@ -27,6 +27,13 @@ are the engine's and the flight is the engine's flight, to rounding (the
 sums are added in another order). With lost or late messages each drone
 decides from what it has: the hierarchy is decentralised (SPEC section 13).
 
+With a_max or omega_max (:class:`DroneConfig`, docs/realworld.md section 2)
+the drone's velocity change and turn of a step are bounded as the engine
+bounds them (:func:`bounded_velocity`, alpha drones too): :func:`step` starts
+from the drone's own last velocity, :attr:`DroneState.velocity`, which each
+command's next state carries (a real drone may pass what its flight
+controller measures instead).
+
 In 3D (the 3D engine's flight, ``kernels.space3d.fly3``; docs/3d.md) every
 position and heading is a 3-vector: a :class:`DroneState` and a
 :class:`Message` carry ``z`` and ``w`` (the heading's third component), the
@@ -68,6 +75,7 @@ __all__ = [
     "Reading",
     "announce",
     "arrives",
+    "bounded_velocity",
     "link_uniform",
     "received",
     "relay",
@@ -217,6 +225,153 @@ def _tilt(e: Vector3, t: float, phi: float) -> Vector3:
             a * t1[2] + b * t2[2] + ct * ez)  # fmt: skip
 
 
+# --- Dynamics: the velocity change and the turn of a step bounded (docs/realworld.md 2) ----
+
+
+def _bounded2(
+    vx: float, vy: float, ox: float, oy: float, hu: float, hv: float, dv_max: float,
+    omega_max: float,
+) -> tuple[float, float, bool]:  # fmt: skip
+    """:func:`bounded_velocity` in 2D, as the engine computes it (``kernels.engine``)."""
+    changed = False
+    ex = vx - ox
+    ey = vy - oy
+    e = math.hypot(ex, ey)
+    if e > dv_max:  # along the straight line from o, by dv_max
+        f = dv_max / e
+        vx = ox + ex * f
+        vy = oy + ey * f
+        changed = True
+    if omega_max < math.pi:
+        o = math.hypot(ox, oy)
+        ru, rv = (ox / o, oy / o) if o > 0.0 else (hu, hv)
+        cr = ru * vy - rv * vx
+        dp = ru * vx + rv * vy
+        if (cr != 0.0 or dp != 0.0) and abs(math.atan2(cr, dp)) > omega_max:
+            sp = math.hypot(vx, vy)
+            cos_om = math.cos(omega_max)
+            sin_om = math.sin(omega_max)
+            sw = sin_om if cr >= 0.0 else -sin_om  # (exactly opposite: counter-clockwise)
+            vx = sp * (ru * cos_om - rv * sw)
+            vy = sp * (ru * sw + rv * cos_om)
+            changed = True
+    return vx, vy, changed
+
+
+def _turn_towards(r: Vector3, v: Vector3, cr: float, cos_om: float, sin_om: float) -> Vector3:
+    """``v`` turned, at its speed, to the angle omega from the unit ``r`` (``cr = |r x v|``).
+
+    In the plane of r and v, on v's side ((r x v) x r); exactly opposite (cr = 0):
+    towards z x r, or for r along z the first vector of r's basis (the 3D engine's).
+    """
+    rx, ry, rz = r
+    vx, vy, vz = v
+    sp = _norm3(vx, vy, vz)
+    zero = (0.0, 0.0, 0.0)
+    if cr > 0.0:
+        cx = ry * vz - rz * vy
+        cy = rz * vx - rx * vz
+        cz = rx * vy - ry * vx
+        q = _unit3(cy * rz - cz * ry, cz * rx - cx * rz, cx * ry - cy * rx, zero)
+    else:
+        q = _unit3(-ry, rx, 0.0, zero)
+    if q == zero:
+        q = _basis(rx, ry, rz)[0]
+    return (sp * (rx * cos_om + q[0] * sin_om), sp * (ry * cos_om + q[1] * sin_om),
+            sp * (rz * cos_om + q[2] * sin_om))  # fmt: skip
+
+
+def _bounded3(
+    v: Vector3, o: Vector3, h: Vector3, dv_max: float, omega_max: float
+) -> tuple[Vector3, bool]:
+    """:func:`bounded_velocity` in 3D, as the 3D engine computes it (``kernels.space3d``)."""
+    vx, vy, vz = v
+    ox, oy, oz = o
+    changed = False
+    ex = vx - ox
+    ey = vy - oy
+    ez = vz - oz
+    e = _norm3(ex, ey, ez)
+    if e > dv_max:
+        f = dv_max / e
+        vx = ox + ex * f
+        vy = oy + ey * f
+        vz = oz + ez * f
+        changed = True
+    if omega_max < math.pi:
+        s = _norm3(ox, oy, oz)
+        r = (ox / s, oy / s, oz / s) if s > 0.0 else h
+        rx, ry, rz = r
+        cr = _norm3(ry * vz - rz * vy, rz * vx - rx * vz, rx * vy - ry * vx)
+        dp = rx * vx + ry * vy + rz * vz
+        if (cr != 0.0 or dp != 0.0) and math.atan2(cr, dp) > omega_max:
+            vx, vy, vz = _turn_towards(r, (vx, vy, vz), cr, math.cos(omega_max),
+                                       math.sin(omega_max))  # fmt: skip
+            changed = True
+    return (vx, vy, vz), changed
+
+
+def bounded_velocity(
+    desired: Sequence[float],
+    previous: Sequence[float],
+    heading: Sequence[float],
+    dv_max: float,
+    omega_max: float = math.pi,
+) -> tuple[tuple[float, ...], bool]:
+    """The desired velocity within the dynamics' bounds: ``(velocity, changed)``.
+
+    The rule of docs/realworld.md section 2 (SPEC section 13), as the
+    engines apply it (:func:`step` applies it with the drone's
+    :attr:`DroneState.velocity` and :attr:`DroneConfig.dv_max`). ``desired``
+    v_des, ``previous`` v(k) and the unit ``heading`` e, all 2D or all 3D:
+
+    1. if ``|v_des - v(k)| > dv_max``: ``v = v(k) + (v_des - v(k)) dv_max /
+       |v_des - v(k)|`` (the straight line in velocity space), else v_des;
+    2. with r the direction of v(k) (e where v(k) = 0), if the angle
+       ``atan2(|r x v|, r . v)`` exceeds ``omega_max``, v is turned back at
+       its speed to exactly ``omega_max`` from r, on its side: ``|v|
+       (cos(omega_max) r + sin(omega_max) q)``, in 2D q r turned by 90
+       degrees towards v (counter-clockwise when v is exactly opposite r),
+       in 3D q the unit ``(r x v) x r`` (exactly opposite: z x r
+       normalised, or for r along z the first vector of r's basis,
+       docs/3d.md).
+
+    So ``|v - v(k)| <= dv_max`` and the turn is at most ``omega_max`` (to
+    rounding). ``changed``: whether either bound cut v_des.
+
+    A drone flying +x at 0.1 that wants +y at 0.1, with dv_max = 0.05 (the
+    velocity moves 0.05 towards the desired one), then with a turn of at
+    most 0.3 rad as well:
+
+    >>> v, changed = bounded_velocity((0.0, 0.1), (0.1, 0.0), (1.0, 0.0), 0.05)
+    >>> [round(c, 6) for c in v], changed
+    ([0.064645, 0.035355], True)
+    >>> v, _ = bounded_velocity((0.0, 0.1), (0.1, 0.0), (1.0, 0.0), 0.05, omega_max=0.3)
+    >>> round(math.atan2(v[1], v[0]), 12), round(math.hypot(*v), 6)
+    (0.3, 0.073681)
+    """
+    dim = _size(desired)
+    if dim not in (2, 3):
+        raise ValueError(f"desired: got {desired!r}, must be 2 or 3 numbers (a velocity)")
+    for name, value in (("previous", previous), ("heading", heading)):
+        if _size(value) != dim:
+            raise ValueError(f"{name}: got {value!r}, must be {dim} numbers like desired")
+    d = tuple(_real("desired", c) for c in desired)
+    o = tuple(_real("previous", c) for c in previous)
+    h = tuple(_real("heading", c) for c in heading)
+    dv = float(dv_max) if isinstance(dv_max, numbers.Real) else math.nan
+    if not dv >= 0.0 or isinstance(dv_max, bool):
+        raise ValueError(f"dv_max: got {dv_max!r}, must be a number >= 0 (inf: no bound)")
+    om = _real("omega_max", omega_max)
+    if not 0.0 < om <= math.pi:
+        raise ValueError(f"omega_max: got {omega_max!r}, must be in (0, pi] radians")
+    if dim == 2:
+        vx, vy, changed = _bounded2(d[0], d[1], o[0], o[1], h[0], h[1], dv, om)
+        return (vx, vy), changed
+    v, changed = _bounded3((d[0], d[1], d[2]), (o[0], o[1], o[2]), (h[0], h[1], h[2]), dv, om)
+    return v, changed
+
+
 @dataclass(frozen=True)
 class DroneConfig:
     """What every drone of the swarm is configured with: the flocking algorithm's constants.
@@ -242,6 +397,13 @@ class DroneConfig:
             [-1, 1] for eta >= 2 pi), phi uniform on [0, 2 pi).
         max_neighbours: use at most the nearest this many messages received
             in range (:attr:`reach`), by distance then sender id; 0: all.
+        a_max: the drone's acceleration bound (docs/realworld.md section 2):
+            its velocity changes by at most ``a_max * dt`` a step, along the
+            straight line towards the desired velocity; > 0, inf: no bound.
+        omega_max: the drone's largest turn of a step, radians in (0, pi]
+            (pi: no bound).
+        dt: the length of a step in seconds (> 0; only ``a_max * dt`` uses
+            it).
     """
 
     speed: float = 0.1
@@ -258,6 +420,9 @@ class DroneConfig:
     box: float | None = None
     noise: float = 0.1
     max_neighbours: int = 0
+    a_max: float = math.inf
+    omega_max: float = math.pi
+    dt: float = 1.0
     # The weights scaled by the power of two that puts the largest in [0.5, 1)
     # (exact, as the engine's): tiny or huge weights neither under- nor overflow.
     _scaled: tuple[float, ...] = field(init=False, repr=False, compare=False)
@@ -273,6 +438,17 @@ class DroneConfig:
             raise ValueError(f"r_rep: got {self.r_rep}, must be < r_att ({self.r_att})")
         _bool("regulation", self.regulation)
         _int("max_neighbours", self.max_neighbours, 0)
+        a_max = self.a_max
+        if not isinstance(a_max, numbers.Real) or isinstance(a_max, bool) or not float(a_max) > 0.0:
+            raise ValueError(f"a_max: got {a_max!r}, must be a number > 0 (inf: no bound)")
+        object.__setattr__(self, "a_max", float(a_max))
+        omega_max = _real("omega_max", self.omega_max)
+        if not 0.0 < omega_max <= math.pi:
+            raise ValueError(
+                f"omega_max: got {self.omega_max!r}, must be in (0, pi] radians (pi: no bound)"
+            )
+        object.__setattr__(self, "omega_max", omega_max)
+        object.__setattr__(self, "dt", _real("dt", self.dt, positive=True))
         if self.box is not None:
             object.__setattr__(self, "box", _real("box", self.box, positive=True))
         try:
@@ -292,18 +468,10 @@ class DroneConfig:
     def from_params(cls, params: FlockingParams) -> DroneConfig:
         """The configuration of a drone of a :class:`~flocknav.navigation.FlockingParams` flock.
 
-        The controller has no dynamics bounds: params with ``a_max`` or
-        ``omega_max`` set are refused. (Faults are the caller's: a failed
-        drone stops calling the controller and broadcasting.)
+        The dynamics' bounds (``a_max``, ``omega_max``, ``dt``) come along.
+        (Faults are the caller's: a failed drone stops calling the
+        controller and broadcasting.)
         """
-        a_max = getattr(params, "a_max", math.inf)
-        if a_max < math.inf:
-            raise ValueError(f"a_max: got {a_max}, must be inf (the controller has no dynamics)")
-        omega_max = getattr(params, "omega_max", math.pi)
-        if omega_max < math.pi:
-            raise ValueError(
-                f"omega_max: got {omega_max}, must be pi (the controller has no dynamics)"
-            )
         return cls(
             speed=params.speed,
             radius=params.radius,
@@ -319,6 +487,9 @@ class DroneConfig:
             box=params.box,
             noise=params.noise,
             max_neighbours=getattr(params, "max_neighbours", 0) or 0,
+            a_max=getattr(params, "a_max", math.inf),
+            omega_max=getattr(params, "omega_max", math.pi),
+            dt=getattr(params, "dt", 1.0),
         )
 
     @property
@@ -335,6 +506,16 @@ class DroneConfig:
     def rounds(self) -> int:
         """The :func:`relay` rounds of a step after :func:`announce`: H - 1."""
         return len(self.weights) - 2
+
+    @property
+    def dv_max(self) -> float:
+        """The largest velocity change of a step, ``a_max * dt`` (inf: no bound)."""
+        return self.a_max * self.dt
+
+    @property
+    def limited(self) -> bool:
+        """Whether the dynamics bound anything (``a_max`` finite or ``omega_max`` < pi)."""
+        return self.a_max < math.inf or self.omega_max < math.pi
 
 
 @dataclass(frozen=True)
@@ -444,6 +625,12 @@ class DroneState:
         mission: what it knows of the task.
         z, w: in 3D, the third coordinate of the position and of the unit
             heading ``(u, v, w)``; None (both) in 2D.
+        velocity: its velocity v(k) of the last step, ``(vx, vy)`` (in 3D
+            ``(vx, vy, vz)``): what the dynamics' bounds
+            (:attr:`DroneConfig.a_max`, ``omega_max``) start from. A drone
+            passes what its flight controller measures; None: ``min(speed,
+            v_max)`` along the heading (the engine's v(0)). Each
+            :attr:`Command.state` carries the velocity flown.
     """
 
     drone: int
@@ -454,6 +641,7 @@ class DroneState:
     mission: Mission = field(default_factory=Mission)
     z: float | None = None
     w: float | None = None
+    velocity: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         _int("drone", self.drone, 0)
@@ -469,6 +657,15 @@ class DroneState:
         if not isinstance(self.mission, Mission):
             raise ValueError(f"mission: got {self.mission!r}, must be a Mission")
         self.mission.check_dim(self.dim)
+        if self.velocity is not None:
+            if _size(self.velocity) != self.dim:
+                want = "(vx, vy)" if self.dim == 2 else "(vx, vy, vz)"
+                raise ValueError(
+                    f"velocity: got {self.velocity!r}, must be {self.dim} numbers {want} like "
+                    "the drone, or None"
+                )
+            out = tuple(_real("velocity", c) for c in self.velocity)
+            object.__setattr__(self, "velocity", out)
 
     @classmethod
     def start(
@@ -477,19 +674,23 @@ class DroneState:
         position: Sequence[float],
         heading: float | Sequence[float],
         mission: Mission | None = None,
+        velocity: Sequence[float] | None = None,
     ) -> DroneState:
         """A drone at ``position`` flying the angle ``heading`` (radians).
 
         In 3D: ``position`` (x, y, z) and ``heading`` a unit 3-vector.
+        ``velocity``: its current velocity (None: min(speed, v_max) along
+        the heading), for the dynamics' bounds.
         """
         mission = Mission() if mission is None else mission
+        vel: Any = velocity  # (checked by the constructor)
         if _size(position) == 3:
             x, y, z = _vector("position", position)
             u, v, w = _vector("heading", heading, unit=True)
-            return cls(drone, x, y, u, v, mission, z, w)
+            return cls(drone, x, y, u, v, mission, z, w, vel)
         x, y = _pair("position", position)
         t = _real("heading", heading)
-        return cls(drone, x, y, math.cos(t), math.sin(t), mission)
+        return cls(drone, x, y, math.cos(t), math.sin(t), mission, velocity=vel)
 
     @property
     def dim(self) -> int:
@@ -606,13 +807,15 @@ class Command:
     """What :func:`step` decides for one drone.
 
     Attributes:
-        vx, vy: the velocity command (the displacement of one step).
+        vx, vy: the velocity command (the displacement of one step; within
+            the dynamics' bounds when :class:`DroneConfig` sets them).
         layer: the drone's layer code at this step (the one it announced last).
         alpha: whether it flew as an alpha drone (its demanded heading).
         detects: whether it detected an obstacle.
         state: its state at the next step, having flown the command (the
             position moved by ``(vx, vy)``, wrapped in the periodic box; the
-            heading the direction of the velocity; the path advanced).
+            heading the direction of the velocity; the path advanced; its
+            ``velocity`` the command).
         vz: in 3D, the third component of the velocity command (None in 2D).
     """
 
@@ -993,6 +1196,15 @@ def _demanded3(config: DroneConfig, state: DroneState) -> tuple[Vector3, Mission
     return heading, mission
 
 
+def _previous3(config: DroneConfig, state: DroneState, e: Vector3) -> Vector3:
+    """v(k) of a 3D drone: its velocity, or min(v0, v_max) along its heading ``e``."""
+    if state.velocity is None:
+        cap = min(config.speed, config.v_max)
+        return cap * e[0], cap * e[1], cap * e[2]
+    vx, vy, vz = state.velocity
+    return vx, vy, vz
+
+
 def _noise3(turn: Any) -> tuple[float, float] | None:
     """A 3D step's noise: None for none (0), else the cap's pair ``(c, phi)``, c in [-1, 1]."""
     if isinstance(turn, numbers.Real) and not isinstance(turn, bool) and turn == 0.0:
@@ -1068,10 +1280,16 @@ def _step3(
             vz *= scale
         else:  # no velocity: the heading is kept
             a = e
+    if config.limited:  # dynamics: the velocity change and the turn of a step bounded
+        (vx, vy, vz), changed = _bounded3((vx, vy, vz), _previous3(config, state, e), e,
+                                          config.dv_max, config.omega_max)  # fmt: skip
+        if changed:  # the heading is the velocity flown's (kept when it is 0)
+            norm = _norm3(vx, vy, vz)
+            a = (vx / norm, vy / norm, vz / norm) if norm > 0.0 else e
     box = 0.0 if config.box is None else config.box
     z = float(state.z or 0.0)
     nxt = DroneState(state.drone, _wrap(state.x + vx, box), _wrap(state.y + vy, box), a[0], a[1],
-                     mission, _wrap(z + vz, box), a[2])  # fmt: skip
+                     mission, _wrap(z + vz, box), a[2], (vx, vy, vz))  # fmt: skip
     return Command(vx, vy, message.layer, alpha, avoid is not None, nxt, vz)
 
 
@@ -1096,6 +1314,15 @@ def step(
     ``(c, phi)`` of the spherical cap (:class:`DroneConfig`'s ``noise``): the
     new heading is ``sqrt(1 - c^2) (cos(phi) t1 + sin(phi) t2) + c u`` around
     the noise-free one u (docs/3d.md); the command has ``vz`` too.
+
+    Dynamics (a :class:`DroneConfig` with ``a_max`` or ``omega_max`` set,
+    docs/realworld.md section 2): the velocity above (eq. 16-19, or an
+    alpha drone's) is the desired one; the command is
+    :func:`bounded_velocity` of it from the drone's
+    :attr:`DroneState.velocity` v(k) (None: min(v0, v_max) along its
+    heading), alpha drones too. The heading becomes the command's direction
+    (kept when it is 0). ``command.state.velocity`` is the command, the
+    v(k) of the next step.
     """
     if state.dim == 3:
         return _step3(config, state, message, heard, turn, readings)
@@ -1163,6 +1390,21 @@ def step(
             vy *= scale
         else:  # no velocity: the heading is kept
             a, b = u, v
+    if config.limited:  # dynamics: the velocity change and the turn of a step bounded
+        if state.velocity is None:  # the engine's v(0): min(v0, v_max) along the heading
+            cap = min(config.speed, config.v_max)
+            ox, oy = cap * u, cap * v
+        else:
+            ox, oy = state.velocity
+        vx, vy, changed = _bounded2(vx, vy, ox, oy, u, v, config.dv_max, config.omega_max)
+        if changed:  # the heading is the velocity flown's (kept when it is 0)
+            norm = math.hypot(vx, vy)
+            if norm > 0.0:
+                a = vx / norm
+                b = vy / norm
+            else:
+                a, b = u, v
     box = 0.0 if config.box is None else config.box
-    nxt = DroneState(state.drone, _wrap(state.x + vx, box), _wrap(state.y + vy, box), a, b, mission)
+    nxt = DroneState(state.drone, _wrap(state.x + vx, box), _wrap(state.y + vy, box), a, b, mission,
+                     velocity=(vx, vy))  # fmt: skip
     return Command(vx, vy, message.layer, alpha, avoid is not None, nxt)
