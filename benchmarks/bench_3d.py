@@ -1,4 +1,7 @@
-"""Benchmark the 3D loops against the 2D engine in the same run (one core).
+"""Benchmark the 3D engine against the 2D engine in the same run (one core).
+
+The 3D engine (``kernels.space3d.run3``) is one loop, as the 2D one: alignment is its
+``VICSEK`` configuration, flights its ``FLOCKING`` one.
 
 * alignment: ``run_trial`` of WVEM for exactly the steps asked (no stop), in
   the periodic cube at rho3 = 3.0766 (3D) and in the square at rho = 4.102

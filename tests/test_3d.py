@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import networkx as nx
@@ -336,3 +337,88 @@ def test_cli_3d_wvem_converges():
     assert result.exit_code == 0, result.output
     assert "wvem  3D  N = 201  L = 4.028" in result.output
     assert "converged        10/10" in result.output
+
+
+# Stored results of the two 3D loops before they became one engine (``run3`` for
+# alignment and ``fly3`` for flights, commit d58b52d): the alignment trial is now the
+# engine's VICSEK configuration and must give what the alignment loop gave. Trial 2 of
+# seed 4, 40 steps, N = 120 in the cube at rho3 (open space where named): the final
+# polarisation, the sum of the Deg series and drone 0's final position.
+STORED_40_STEPS = [
+    ("wvem", {"noise": 0.6}, 0.9694808922057367, 34.55130257308488,
+     (0.8397414116738487, 0.8198941605266313, 0.02392815698930687)),
+    ("wvem", {"noise": 0.6, "include_self": True, "noise_model": "vectorial"},
+     0.7979230164639289, 31.429992370212247,
+     (0.7727468880528473, 0.6932096543304059, 0.00963896372203237)),
+    ("vem", {"noise": 0.6, "noise_model": "vectorial-unit"}, 0.8821480059977309,
+     33.63635313425166, (0.9473722115143619, 2.3580038176072615, 1.0665393357609712)),
+    ("vem-alpha", {"noise": 0.6, "noise_model": "vectorial", "boundary": "open"},
+     0.7527002293070881, 30.13975709853266,
+     (0.7727468880528473, 0.6932096543304059, 0.009638963722032596)),
+    ("wvem", {"noise": 0.4, "hops": 3, "hop_weights": (20.0, 10.0, 5.0, 1.0)},
+     0.9860655401931361, 34.37389693229898,
+     (0.8468157343516534, 0.8335395994204158, 0.016036598614320077)),
+    ("vem", {"noise": 7.0, "include_self": True}, 0.07039684881308438, 21.841567840418342,
+     (0.20900697612673325, 2.1271569631893894, 1.671126427787904)),
+    ("wvem", {"noise": 0.5, "agents": 40, "box": 1.5}, 0.984687900241438, 35.66691699461649,
+     (0.8144073530925068, 0.8526080886510642, 0.04986942753459244)),  # brute force
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("model", "kwargs", "phi", "deg_sum", "first"), STORED_40_STEPS)
+def test_the_engine_gives_the_stored_alignment_trials(model, kwargs, phi, deg_sum, first):
+    kwargs = dict(kwargs)
+    n = kwargs.pop("agents", 120)
+    box = kwargs.pop("box", box_for_density(n, dim=3))
+    params = AlignmentParams.for_model(model, agents=n, box=box, dim=3, **kwargs)
+    run = RunParams(threshold=None, max_steps=40, record_series=True)
+    result = run_trial(params, run, seed=4, trial=2)
+    assert result.series is not None
+    assert result.polarisation == pytest.approx(phi, rel=1e-9, abs=1e-12)
+    assert float(result.series.consistency.sum()) == pytest.approx(deg_sum, rel=1e-9)
+    np.testing.assert_allclose(result.final.positions[0], first, rtol=0, atol=1e-9)
+
+
+def test_the_engine_gives_the_stored_convergence_times():
+    """k_con of trials 0-3 at seed 0, N = 201 (eta = 0), as the alignment loop gave them."""
+    stored = {"wvem": [125, 131, 51, 153], "vem": [45, 28, 51, 37],
+              "vem-alpha": [1396, 1412, 905, 1082]}  # fmt: skip
+    for model, k_con in stored.items():
+        params = AlignmentParams.for_model(model, agents=201, box=box_for_density(201, dim=3),
+                                           dim=3)  # fmt: skip
+        assert [run_trial(params, seed=0, trial=t).k_con for t in range(4)] == k_con, model
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "open"])
+def test_a_flight_without_forces_is_the_alignment_trial(boundary):
+    """The engine's two configurations agree where the physics does: a 3D flight with
+    c_rep = c_att = 0, c_align = 1, r_align = r and v_max = v0 is the WVEM alignment trial
+    (angular noise) from the same state with the same noise draws, to rounding (9e-16
+    after 60 steps when written)."""
+    from flocknav.navigation import FlightState, FlockingParams, avoidance_scenario, run_flight
+    from flocknav.scenarios import ConstantHeading
+
+    n, box, steps = 150, 3.7, 60
+    align = AlignmentParams.for_model("wvem", agents=n, box=box, dim=3, noise=0.3,
+                                      boundary=boundary, elevation=0.3)  # fmt: skip
+    start = initial_state_3d(align, np.random.default_rng(11))
+    trial = run_trial(align, RunParams(threshold=None, max_steps=steps), seed=2, trial=1,
+                      state=start)  # fmt: skip
+    flock = FlockingParams(agents=n, dim=3, noise=0.3, boundary=boundary,
+                           box=box if boundary == "periodic" else None, c_rep=0.0, c_att=0.0,
+                           c_align=1.0, v_max=align.speed, speed=align.speed,
+                           k_alpha=align.weights[0], k_beta=align.weights[1],
+                           k_gamma=align.weights[2])  # fmt: skip
+    scenario = dataclasses.replace(
+        avoidance_scenario(dim=3), path=ConstantHeading(align.reference, elevation=0.3),
+        obstacles=(), max_steps=steps, laps=0,
+    )  # fmt: skip
+    state = FlightState(start.positions.copy(), start.headings.copy(), np.zeros(n, np.int64),
+                        np.zeros(n, np.int64))  # fmt: skip
+    flight = run_flight(flock, scenario, seed=2, trial=1, state=state,
+                        run=RunParams(threshold=None, max_steps=steps))  # fmt: skip
+    assert flight.steps == trial.steps == steps
+    assert isinstance(trial.final, State3)
+    np.testing.assert_allclose(flight.final.headings, trial.final.headings, rtol=0, atol=1e-12)
+    d = _mi(flight.final.positions - trial.final.positions, align.space.kernel)
+    np.testing.assert_allclose(d, 0.0, atol=1e-12)

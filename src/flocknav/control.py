@@ -34,7 +34,7 @@ from the drone's own last velocity, :attr:`DroneState.velocity`, which each
 command's next state carries (a real drone may pass what its flight
 controller measures instead).
 
-In 3D (the 3D engine's flight, ``kernels.space3d.fly3``; docs/3d.md) every
+In 3D (the 3D engine's flight, ``kernels.space3d.run3``; docs/3d.md) every
 position and heading is a 3-vector: a :class:`DroneState` and a
 :class:`Message` carry ``z`` and ``w`` (the heading's third component), the
 mission's waypoints are (x, y, z), its constant heading a unit 3-vector, its
@@ -1223,7 +1223,7 @@ def _step3(
     turn: Any,
     readings: Sequence[Reading] | None,
 ) -> Command:
-    """:func:`step` in 3D (the 3D engine's eq. 16-19, ``kernels.space3d.fly3``)."""
+    """:func:`step` in 3D (the 3D engine's eq. 16-19, ``kernels.space3d.run3``)."""
     noise = _noise3(turn)
     avoid = _avoid(state, readings)
     alpha = _is_alpha(config, state, avoid)

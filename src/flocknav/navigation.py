@@ -1202,7 +1202,7 @@ def fly3(
     rng: np.random.Generator,
     run: RunParams,
 ) -> tuple[Any, ...]:
-    """:func:`fly` in 3D (``kernels.space3d.fly3``; docs/3d.md, "3D flights").
+    """:func:`fly` in 3D (``kernels.space3d.run3``, its ``FLOCKING`` configuration; docs/3d.md).
 
     The same tuple as :func:`fly`'s, the real-world conditions' results
     included (docs/realworld.md, "In 3D"); ``extra`` holds ``following`` (bool
@@ -1249,16 +1249,16 @@ def fly3(
     snaps = snapshot_buffers3(run.max_steps, run.record_every, n)
     check_radio(params, run.max_steps)
     real = _conditions(params, scenario, state, run.max_steps + 1, rng=rng)
-    last, _ = space3d.fly3(
+    last, _ = space3d.run3(
         (pos, e, knows, demanded, target, arrivals),
-        (box, params.radius, params.speed, params.noise, weights, coefficients,
-         params.regulation),
+        (space3d.FLOCKING, box, params.radius, params.speed, params.noise, weights,
+         coefficients, params.regulation, space3d.ANGULAR, False),
         (wp, closed, heading, scenario.laps),
         encode3(obstacles),
-        (run.max_steps, threshold, run.patience, reference, scenario.safety),
+        (run.max_steps, run.record_every, threshold, run.patience, reference, scenario.safety),
         rng,
         (deg, phi, counts, waypoint, track, mean_distance, closest, totals, following),
-        (run.record_every, *snaps),
+        snaps,
         real,
     )  # fmt: skip
     extra: dict[str, Any] = {"fail_step": np.full(n, -1, np.int64), "wrecks": 0.0,
@@ -1271,7 +1271,7 @@ def fly3(
 
 
 def snapshot_buffers3(max_steps: int, every: int, n: int) -> tuple[np.ndarray, ...]:
-    """Zeroed snapshot buffers of a 3D flight (``kernels.space3d.fly3``), none when 0.
+    """Zeroed snapshot buffers of a 3D flight (``kernels.space3d.run3``), none when 0.
 
     ``(pos, e, layer, flag)``: float64 (S, N, 3) twice, int8 (S, N) twice, with
     S = max_steps // every + 1.
@@ -1282,7 +1282,7 @@ def snapshot_buffers3(max_steps: int, every: int, n: int) -> tuple[np.ndarray, .
 
 
 def recording3(snaps: tuple[np.ndarray, ...], every: int, last: int) -> Recording | None:
-    """The snapshots ``fly3`` wrote into :func:`snapshot_buffers3` up to step ``last``."""
+    """The snapshots ``run3`` wrote into :func:`snapshot_buffers3` up to step ``last``."""
     if not every:
         return None
     taken = last // every + 1

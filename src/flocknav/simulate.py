@@ -380,7 +380,7 @@ def _advance3(
     *,
     phi_only: bool = False,
 ) -> tuple[Any, ...]:
-    """:func:`advance` in 3D (``kernels.space3d.run3``)."""
+    """:func:`advance` in 3D (``kernels.space3d.run3``, its ``VICSEK`` configuration)."""
     from flocknav.kernels import space3d
 
     assert isinstance(state, State3)
@@ -398,13 +398,17 @@ def _advance3(
     threshold = math.nan if run.threshold is None else run.threshold
     noise_model = ("angular", "vectorial", "vectorial-unit").index(params.noise_model)
     last, k_con = space3d.run3(
-        (pos, e, state.alpha.copy(), state.demanded.copy()),
-        (params.space.kernel, params.radius, params.speed, params.noise, weights, noise_model,
-         params.include_self),
-        (run.max_steps, run.record_every, threshold, run.patience, reference),
+        (pos, e, state.alpha.copy(), state.demanded.copy(), np.zeros(n, np.int64),
+         np.zeros(n, np.int64)),
+        (space3d.VICSEK, params.space.kernel, params.radius, params.speed, params.noise,
+         weights, np.zeros(7), False, noise_model, params.include_self),
+        space3d.no_path3(),
+        space3d.no_obstacles3(),
+        (run.max_steps, run.record_every, threshold, run.patience, reference, 0.0),
         rng,
-        (deg, phi, counts),
-        snaps,
+        (deg, phi, counts, *space3d.no_flight_measures3()),
+        (*snaps, np.zeros((0, n), np.int8)),
+        None,
     )  # fmt: skip
     final = State3(pos, e, state.alpha.copy(), state.demanded.copy())
     return final, int(last), int(k_con), deg, phi, counts, snaps

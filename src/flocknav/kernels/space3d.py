@@ -1,41 +1,54 @@
-"""The compiled 3D alignment loop (SPEC section 10; docs/3d.md).
+"""The 3D engine: one compiled loop for 3D alignment trials and flights (docs/3d.md).
 
-An alignment trial in the periodic cube ``[0, L)^3`` (minimum image on
-each axis) or in open space, with headings as unit vectors. Every step:
+As the 2D engine (:mod:`flocknav.kernels.engine`), an alignment trial (SPEC section 10)
+and a flight (eq. 13-19 in 3D) are two configurations of one loop, :func:`run3`, picked
+by its velocity model, ``VICSEK`` or ``FLOCKING``. Space is the periodic cube ``[0,
+L)^3`` (minimum image on each axis) or open space; headings are unit vectors. The state
+is kept sorted by cell (rows ``X, Y, Z, EX, EY, EZ``, one drone a column). Every step:
 
-1. **cells**: a cell list of cubes of side ``h >= r`` (at most
-   ``max(64 N, 65536)`` cells in the cube, about ``4 N`` in open space over
-   the drones' bounding box), and the state counting-sorted by cell (stable:
-   an almost sorted state stays almost in place). A periodic cube of fewer
-   than 3 cells a side is searched by brute force (minimum image per axis);
-2. **layers**: a breadth-first search from the alpha drones over the
-   interaction graph (``0 < d <= r``), a drone's code = 1 + its hops, capped
-   at H + 1 (alpha 1, beta 2, gamma 3 for WVEM);
-3. **measurements**: Deg (1 - mean over non-alpha drones of
-   ``atan2(|e_i x e_d|, e_i . e_d) / pi``; VEM: ``e_d`` the normalised
-   mean heading), phi = ``|mean e_i|``, layer counts and snapshots;
-4. **stop**: eq. 23 with patience, or ``max_steps``;
-5. **noise**: for each drone in label order, two uniform draws from
-   ``rng``: first ``c`` (the cosine of the polar angle: on
-   ``[cos(eta/2), 1]`` for the angular noise, ``[-1, 1]`` when ``eta >= 2
-   pi`` or for the vectorial models' xi), then the azimuth ``phi`` on
-   ``[0, 2 pi)``. None when eta = 0;
-6. **velocity**: ``w_i = sum_j k_layer(j) e_j`` over the neighbours (the 27
-   cells around the drone's: three contiguous ranges of a slab, which holds the
-   drones of three layers of cells, copied once a layer: :func:`fill_slab3`);
-   the noise-free heading ``u = w_i / |w_i|`` (the old heading
-   when ``w_i = 0``). Angular noise: ``e = sqrt(1 - c^2) (cos(phi) t1 +
-   sin(phi) t2) + c u`` with ``(t1, t2, u)`` the orthonormal basis of
-   :func:`basis` (Duff et al. 2017). Vectorial: ``normalise(m + eta xi)``,
-   ``m = w_i / W_i`` (the own heading when nobody is seen); vectorial-unit:
-   ``normalise(u + eta xi)``; ``xi = (sqrt(1 - c^2) cos(phi), sqrt(1 - c^2)
-   sin(phi), c)``; a zero sum keeps ``u``. Alpha drones fly their demanded
-   heading with the same kind of noise;
-7. **move**: ``x += v0 e``, wrapped into the cube.
+1. **cells**: a cell list of cubes of side ``h >=`` the reach (r; for a flight the
+   largest of r, r_align, r_att and the safety distance; at most ``max(64 N, 65536)``
+   cells in the cube, about ``4 N`` in open space over the drones' bounding box), and
+   the state counting-sorted by cell (stable: an almost sorted state stays almost in
+   place; :func:`sort_cells3`). A periodic cube of fewer than 3 cells a side is
+   searched by brute force (minimum image per axis);
+2. **scenario flags** and **regulation** (obstacles: half-spaces, spheres, vertical
+   cylinders): which drones detect an obstacle, and whether they become alpha;
+3. **path**: each informed drone's demanded heading (its constant heading, or towards
+   its waypoint), avoidance outranking it;
+4. **layers**: a breadth-first search from the alpha drones over the interaction
+   graph (``0 < d <= r``), a drone's code = 1 + its hops, capped at H + 1 (alpha 1,
+   beta 2, gamma 3 for WVEM; :func:`layers3`);
+5. **measurements**: Deg (1 - mean over non-alpha drones of ``atan2(|e_i x e_d|, e_i .
+   e_d) / pi``; VEM: ``e_d`` the normalised mean heading) and phi = ``|mean e_i|``
+   (:func:`measure3`), layer counts, the path's and obstacles' measures, snapshots,
+   and (``FLOCKING``) every pair term of eq. 16-17 with the pair statistics in one pass
+   (:func:`flight_sums3`);
+6. **stop**: eq. 23 with patience (:func:`patience3`), the end of the path, or
+   ``max_steps``;
+7. **noise**: for each drone in label order, two uniform draws from ``rng``: first
+   ``c`` (the cosine of the polar angle: on ``[cos(eta/2), 1]`` for the angular noise,
+   ``[-1, 1]`` when ``eta >= 2 pi`` or for the vectorial models' xi), then the azimuth
+   ``phi`` on ``[0, 2 pi)`` (:func:`draw_noise3`). None when eta = 0;
+8. **velocity** and 9. **move**: ``VICSEK`` (:func:`vicsek_move3`): ``w_i = sum_j
+   k_layer(j) e_j`` over the neighbours (:func:`heading_sums3`); the noise-free heading
+   ``u = w_i / |w_i|`` (the old heading when ``w_i = 0``). Angular noise: ``e = sqrt(1
+   - c^2) (cos(phi) t1 + sin(phi) t2) + c u`` with ``(t1, t2, u)`` the orthonormal basis
+   of :func:`basis` (Duff et al. 2017). Vectorial: ``normalise(m + eta xi)``, ``m = w_i
+   / W_i`` (the own heading when nobody is seen); vectorial-unit: ``normalise(u + eta
+   xi)``; ``xi = (sqrt(1 - c^2) cos(phi), sqrt(1 - c^2) sin(phi), c)``; a zero sum keeps
+   ``u``. Alpha drones fly their demanded heading with the same kind of noise; then ``x
+   += v0 e``. ``FLOCKING`` (:func:`flight_move3`): eq. 16-19 (alignment, repulsion,
+   attraction, capped at v_max), then ``x += v``; both wrapped into the cube.
 
-The 3D flights' loop (:func:`fly3`, below) shares stages 1 and 3 to 5 with it
-(:func:`sort_cells3`, :func:`measure3`, :func:`patience3`, :func:`draw_noise3`),
-and the slabs of stage 6 (:func:`flight_sums3`).
+The pair passes (stages 5 and 8) read each drone's 27-cell block from a slab that holds
+the drones of three layers of cells, copied once a layer (:func:`fill_slab3`): the block
+is three contiguous ranges of the slab. Stages a configuration does not use cost
+nothing: an alignment trial has no obstacles, path or flight measures (zero-length
+arrays switch them off, :func:`no_path3`, :func:`no_obstacles3`,
+:func:`no_flight_measures3`), and its velocity stage is the Vicsek one. The real-world
+conditions of flights (docs/realworld.md, "In 3D") are the optional ``real`` record:
+left out, numba compiles the loop without them.
 """
 
 from __future__ import annotations
@@ -45,6 +58,7 @@ import math
 import numpy as np
 from numba import njit
 
+from flocknav.kernels import engine
 from flocknav.kernels.grid import (
     CELL_MARGIN,
     MAX_CELLS_PER_DRONE,
@@ -55,12 +69,15 @@ from flocknav.kernels.grid import (
     wrap_cell,
     wrap_coordinate,
 )
-from flocknav.kernels.radio import _chain, _gaussians, _range_limit, _uniform
+from flocknav.kernels.radio import _chain, _gaussians, _nearest, _range_limit, _uniform
 from flocknav.kernels.stages import place_by_cell
 
 ANGULAR = 0
 VECTORIAL = 1
 VECTORIAL_UNIT = 2
+# The velocity models of :func:`run3` (stage 8), the 2D engine's.
+VICSEK = engine.VICSEK
+FLOCKING = engine.FLOCKING
 
 # Rows of the sorted state: position, unit heading.
 X, Y, Z, EX, EY, EZ = 0, 1, 2, 3, 4, 5
@@ -124,7 +141,7 @@ def resort3(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
 
 @njit(cache=True, nogil=True)
 def sort_cells3(state, spare, box, cell_min, cell, start):
-    """Stage 1 of both 3D loops: the grid of cubes of side >= ``cell_min`` for the state,
+    """Stage 1 of the 3D engine: the grid of cubes of side >= ``cell_min`` for the state,
     and the state counting-sorted by cell (:func:`resort3`).
 
     ``state`` and ``spare`` are ``(s, alpha, ids)`` (the sorted state, its flags and
@@ -710,152 +727,6 @@ def deg_phi3(s, alpha, n_alpha, ref, threshold, exact):
     return (math.pi - dev / n_free) / math.pi, phi
 
 
-@njit(cache=True, nogil=True)
-def run3(drones, model, control, rng, measures, snapshots):
-    """Run one 3D alignment trial in place; returns ``(last_step, k_con)``.
-
-    drones: ``(pos, e, alpha, demanded)`` by label: float64 (N, 3) positions
-        and unit headings (overwritten with the last step's), bool (N,) the
-        alpha drones, float64 (N, 3) each alpha drone's demanded heading.
-    model: ``(box, radius, speed, noise, weights, noise_model,
-        include_self)``: box 0.0 for open space; weights ``[unused, k_0,
-        ..., k_H]`` by layer code.
-    control: ``(max_steps, every, threshold, patience, reference)``:
-        threshold NaN never stops on it; reference float64 (3,), NaN for
-        VEM's mean heading.
-    measures: ``(deg, phi, counts)``, float64 (K,), (K,), int64 (K, H + 1),
-        each off when of length 0.
-    snapshots every ``every`` steps: ``(pos, e, layer)``, float64 (S, N, 3)
-        twice and int8 (S, N).
-    """
-    pos, e_in, alpha_in, demanded = drones
-    box, radius, speed, noise, weights, noise_model, include_self = model
-    max_steps, every, threshold, patience, reference = control
-    deg_out, phi_out, counts = measures
-    snap_pos, snap_e, snap_layer = snapshots
-    n = pos.shape[0]
-    hops = weights.shape[0] - 2
-    st = np.empty((NROW, n))
-    for i in range(n):
-        for a in range(3):
-            st[a, i] = pos[i, a]
-            st[3 + a, i] = e_in[i, a]
-    kn = alpha_in.copy()
-    ids = np.arange(n)
-    spare = (np.empty_like(st), np.empty_like(kn), np.empty_like(ids))
-    cell = np.empty(n, np.int64)
-    start = np.empty(2, np.int64)
-    runs = (np.empty(27, np.int64), np.empty(27, np.int64), np.empty((27, 3)))
-    layer = np.empty(n, np.int64)
-    queue = np.empty(n, np.int64)
-    vectorial = noise_model != ANGULAR
-    wv = np.empty((3, n))
-    wk = np.empty(n if vectorial else 0)
-    out = np.empty((3, n))
-    out_w = np.empty(n if vectorial else 0)
-    noisy = noise > 0.0
-    draws = np.zeros((n, 2))
-    drawn = np.zeros((n, 2))  # the draws by sorted position
-    c_lo = -1.0 if vectorial or noise >= _TWO_PI else math.cos(0.5 * noise)
-    stop_on_deg = not math.isnan(threshold)
-    w3 = np.empty(3)
-    e3 = np.empty(3)
-    streak = 0
-    k_first = 0
-    k_con = -1
-    k = 0
-    while True:
-        # 1. Cells.
-        grid, brute, start, (st, kn, ids), spare = sort_cells3((st, kn, ids), spare, box,
-                                                               radius, cell, start)  # fmt: skip
-        # 2. Layers.
-        n_alpha = layers3(st, kn, layer, box, radius, hops, grid, start, brute, runs, queue)
-        # 3. Measurements.
-        deg = measure3(st, kn, n_alpha, reference, threshold, k, max_steps, deg_out, phi_out)
-        if counts.shape[0] > 0:
-            for p in range(n):
-                counts[k, layer[p] - 1] += 1
-        if every > 0 and k % every == 0:
-            row = k // every
-            for p in range(n):
-                i = ids[p]
-                for a in range(3):
-                    snap_pos[row, i, a] = st[a, p]
-                    snap_e[row, i, a] = st[3 + a, p]
-                snap_layer[row, i] = layer[p]
-        # 4. Stop.
-        if stop_on_deg:
-            streak, k_first, stopped = patience3(deg, threshold, patience, k, streak, k_first)
-            if stopped:
-                k_con = k_first
-                break
-        if k >= max_steps:
-            break
-        # 5. Noise: (c, phi) a drone, in label order.
-        if noisy:
-            draw_noise3(rng, c_lo, ids, draws, drawn)
-        # 6. Velocity.
-        for p in range(n):
-            w = weights[layer[p]]
-            wv[0, p] = w * st[EX, p]
-            wv[1, p] = w * st[EY, p]
-            wv[2, p] = w * st[EZ, p]
-            if vectorial:
-                wk[p] = w
-        heading_sums3(st, wv, wk, box, radius, grid, start, brute, out, out_w)
-        # 7. Move.
-        for p in range(n):
-            i = ids[p]
-            c = drawn[p, 0]
-            ph = drawn[p, 1]
-            if kn[p]:
-                a, b, cz = demanded[i, 0], demanded[i, 1], demanded[i, 2]
-                if noisy:
-                    if vectorial:
-                        a, b, cz = _unit(
-                            a + noise * math.sqrt(max(0.0, 1.0 - c * c)) * math.cos(ph),
-                            b + noise * math.sqrt(max(0.0, 1.0 - c * c)) * math.sin(ph),
-                            cz + noise * c, a, b, cz,
-                        )  # fmt: skip
-                    else:
-                        a, b, cz = cap_turn(a, b, cz, c, ph)
-            else:
-                w3[0] = out[0, p]
-                w3[1] = out[1, p]
-                w3[2] = out[2, p]
-                wsum = out_w[p] if vectorial else 0.0
-                if include_self:
-                    w3[0] += wv[0, p]
-                    w3[1] += wv[1, p]
-                    w3[2] += wv[2, p]
-                    if vectorial:
-                        wsum += wk[p]
-                e3[0] = st[EX, p]
-                e3[1] = st[EY, p]
-                e3[2] = st[EZ, p]
-                a, b, cz = new_heading(w3, wsum, e3, noise_model, noise, c, ph, noisy)
-            xn = st[X, p] + speed * a
-            yn = st[Y, p] + speed * b
-            zn = st[Z, p] + speed * cz
-            if box > 0.0:
-                xn = wrap_coordinate(xn, box)
-                yn = wrap_coordinate(yn, box)
-                zn = wrap_coordinate(zn, box)
-            st[X, p] = xn
-            st[Y, p] = yn
-            st[Z, p] = zn
-            st[EX, p] = a
-            st[EY, p] = b
-            st[EZ, p] = cz
-        k += 1
-    for p in range(n):
-        i = ids[p]
-        for a in range(3):
-            pos[i, a] = st[a, p]
-            e_in[i, a] = st[3 + a, p]
-    return k, k_con
-
-
 # --- 3D flights (docs/3d.md, "3D flights") ------------------------------------------
 #
 # Obstacles: a kind and six numbers. HALF_SPACE (px, py, pz, nx, ny, nz): a point
@@ -996,6 +867,29 @@ def _d2_pass3(bx, by, bz, t0, t8, xi, yi, zi, xj, yj, zj, di, dj, o):
         dj[uo + np.uint64(k)] = dx * dx + dy * dy + dz * dz
 
 
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _d2_pass1(bx, by, bz, n, xi, yi, zi, di):
+    """:func:`_d2_pass3` for one drone over candidates ``b*[0:n]`` (the brute force)."""
+    for t in range(n):
+        dx = xi - bx[t]
+        dy = yi - by[t]
+        dz = zi - bz[t]
+        di[t] = dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, nogil=True)
+def _compact1(di, n, lim2, idx):
+    """:func:`_compact3` for one drone: the candidates ``0:n`` with ``d^2 <= lim2`` into
+    ``idx``; returns their count."""
+    m = np.uint64(0)
+    one = np.uint64(1)
+    nil = np.uint64(0)
+    for t in range(n):
+        idx[m] = t
+        m += one if di[t] <= lim2 else nil
+    return np.int64(m)
+
+
 @njit(cache=True, nogil=True)
 def _compact3(di, dj, o, t0, t8, lim2, idx, mi, mj):
     """Append to ``idx[mi:]`` the candidates ``t0:t8`` with ``d^2 <= lim2`` (d^2 in
@@ -1125,9 +1019,9 @@ def flight_sums3(s, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
     bx[far] = by[far] = bz[far] = np.inf
     bu[far] = bv[far] = bw[far] = 0.0
     di = np.empty(size)
-    dj = np.empty(size)
+    dj = np.empty(0 if brute else size)
     half = size + 8
-    idx = np.empty(2 * half, np.int64)  # drone i's list, then from `half` drone j's
+    idx = np.empty(half if brute else 2 * half, np.int64)  # i's list, then from `half` j's
     if brute:
         for p in range(n):
             xi, yi, zi = x[p], y[p], z[p]
@@ -1135,8 +1029,8 @@ def flight_sums3(s, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
                 bx[q] = xi + minimum_image(x[q] - xi, box)
                 by[q] = yi + minimum_image(y[q] - yi, box)
                 bz[q] = zi + minimum_image(z[q] - zi, box)
-            _d2_pass3(bx, by, bz, 0, n, xi, yi, zi, xi, yi, zi, di, dj, 0)
-            mi, _ = _compact3(di, dj, 0, 0, n, lim2, idx, 0, half)
+            _d2_pass1(bx, by, bz, n, xi, yi, zi, di)
+            mi = _compact1(di, n, lim2, idx)
             m8 = (mi + 7) // 8 * 8
             for k in range(mi, m8):
                 idx[k] = far
@@ -1456,32 +1350,6 @@ def radio_work3(n):
 
 
 @njit(cache=True, nogil=True)
-def _nearest3(mj, d2, c, keep, rank):
-    """Into ``rank[:keep]``: the ``keep`` smallest of messages ``0 .. c - 1`` by ``(d2, mj)``,
-    in that order (labels are distinct: the order is total)."""
-    if c <= 32:
-        for e in range(c):
-            de = d2[e]
-            je = mj[e]
-            below = 0
-            for f in range(c):
-                below += 1 if (d2[f] < de) | ((d2[f] == de) & (mj[f] < je)) else 0
-            if below < keep:
-                rank[below] = e
-        return
-    for e in range(c):
-        rank[e] = e
-    for t in range(keep):
-        best = t
-        for e in range(t + 1, c):
-            a = rank[e]
-            b = rank[best]
-            if d2[a] < d2[b] or (d2[a] == d2[b] and mj[a] < mj[b]):
-                best = e
-        rank[t], rank[best] = rank[best], rank[t]
-
-
-@njit(cache=True, nogil=True)
 def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work):
     """Stage 4 of a 3D flight with radio: the step's messages, received and kept, and the
     layers from them (the 2D engine's ``radio_receive``, docs/realworld.md section 5).
@@ -1660,7 +1528,7 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
         keep = c
         if max_nb > 0 and c > max_nb:  # the nearest K, by (distance, label), in that order
             keep = max_nb
-            _nearest3(mj, md[3], c, keep, rank)
+            _nearest(mj, md[3], c, keep, rank)
         else:
             for e in range(c):
                 rank[e] = e
@@ -1713,7 +1581,7 @@ def radio_sums3(csr, alpha, gone, code, weights, ra2, forces, out):
     """Eq. 16-17 from each drone's kept messages: rows ``AX`` ... ``FZ3`` of ``out``.
 
     ``code``: int64 (N,) by label, the layer each sender broadcast in its last round (its
-    weight); ``forces`` as for :func:`_flight_sums3`.
+    weight); ``forces`` as for :func:`_near_pass3`.
     """
     off, nj, nd = csr
     r_rep, r_att, k_rep, k_att = forces
@@ -1748,65 +1616,271 @@ def radio_sums3(csr, alpha, gone, code, weights, ra2, forces, out):
         out[FZ3, p] = fz
 
 
-@njit(cache=True, nogil=True)
-def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real=None):
-    """Run one 3D flight (eq. 13-19 in 3D) in place; returns ``(last_step, k_con)``.
+# --- The engine: one loop for 3D alignment trials and flights ------------------------
 
-    drones, by label: ``(pos, e, knows, demanded, target, arrivals)``: float64
-        (N, 3) positions and unit headings (overwritten with the last
-        step's), bool (N,) the drones that know the path, float64 (N, 3) each
-        one's constant demanded heading (unused with waypoints), int64 (N,)
-        its current waypoint and the waypoints it has reached (in place).
-    model: ``(box, radius, speed, noise, weights, coefficients, regulation)``:
-        box 0.0 for open space; weights ``[unused, k_0, ..., k_H]`` by layer
-        code; coefficients float64 (7,) ``c_align, r_align, c_rep, r_rep,
-        c_att, r_att, v_max``.
+
+def no_path3() -> tuple[np.ndarray, bool, np.ndarray, int]:
+    """The ``path`` record of a run without waypoints or a measured path (alignment)."""
+    return np.zeros((0, 3)), False, np.full(3, math.nan), 0
+
+
+def no_obstacles3() -> tuple[np.ndarray, ...]:
+    """The ``obstacles`` record of a run without obstacles."""
+    return np.zeros(0, np.int64), np.zeros((0, 6)), np.zeros(0), np.zeros((0, 3))
+
+
+def no_flight_measures3() -> tuple[np.ndarray, ...]:
+    """The last six ``measures`` (waypoint ... following), switched off."""
+    return (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros(0), np.zeros(0),
+            np.zeros(0, np.bool_))  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def vicsek_move3(st, alpha, dem, layer, weights, settings, grid, start, brute, drawn, work):
+    """Stages 8-9 of an alignment trial (``VICSEK``): eq. 11-12 in 3D at v0, synchronous.
+
+    ``st``: the sorted state, moved in place; ``alpha``, ``dem`` (3, N), ``layer``,
+    ``drawn`` (N, 2): the alpha flags, their demanded headings, the layer codes and the
+    noise draws ``(c, phi)``, by sorted position. ``settings``: ``(box, radius, speed,
+    noise, noise_model, include_self)``; ``work``: ``(wv, wk, out, out_w)``, the weighted
+    headings and weights, and the sums of :func:`heading_sums3` (``wk``, ``out_w`` of
+    length 0 for the angular noise).
+    """
+    box, radius, speed, noise, noise_model, include_self = settings
+    wv, wk, out, out_w = work
+    n = st.shape[1]
+    vectorial = noise_model != ANGULAR
+    noisy = noise > 0.0
+    for p in range(n):
+        w = weights[layer[p]]
+        wv[0, p] = w * st[EX, p]
+        wv[1, p] = w * st[EY, p]
+        wv[2, p] = w * st[EZ, p]
+        if vectorial:
+            wk[p] = w
+    heading_sums3(st, wv, wk, box, radius, grid, start, brute, out, out_w)
+    w3 = np.empty(3)
+    e3 = np.empty(3)
+    for p in range(n):
+        c = drawn[p, 0]
+        ph = drawn[p, 1]
+        if alpha[p]:
+            a, b, cz = dem[0, p], dem[1, p], dem[2, p]
+            if noisy:
+                if vectorial:
+                    a, b, cz = _unit(
+                        a + noise * math.sqrt(max(0.0, 1.0 - c * c)) * math.cos(ph),
+                        b + noise * math.sqrt(max(0.0, 1.0 - c * c)) * math.sin(ph),
+                        cz + noise * c, a, b, cz,
+                    )  # fmt: skip
+                else:
+                    a, b, cz = cap_turn(a, b, cz, c, ph)
+        else:
+            w3[0] = out[0, p]
+            w3[1] = out[1, p]
+            w3[2] = out[2, p]
+            wsum = out_w[p] if vectorial else 0.0
+            if include_self:
+                w3[0] += wv[0, p]
+                w3[1] += wv[1, p]
+                w3[2] += wv[2, p]
+                if vectorial:
+                    wsum += wk[p]
+            e3[0] = st[EX, p]
+            e3[1] = st[EY, p]
+            e3[2] = st[EZ, p]
+            a, b, cz = new_heading(w3, wsum, e3, noise_model, noise, c, ph, noisy)
+        xn = st[X, p] + speed * a
+        yn = st[Y, p] + speed * b
+        zn = st[Z, p] + speed * cz
+        if box > 0.0:
+            xn = wrap_coordinate(xn, box)
+            yn = wrap_coordinate(yn, box)
+            zn = wrap_coordinate(zn, box)
+        st[X, p] = xn
+        st[Y, p] = yn
+        st[Z, p] = zn
+        st[EX, p] = a
+        st[EY, p] = b
+        st[EZ, p] = cz
+
+
+@njit(cache=True, nogil=True)
+def flight_move3(st, ids, flags, dem, avoid, sums, drawn, gone, settings, dynamics, obstacles):
+    """Stages 8-9 of a flight (``FLOCKING``): eq. 16-19 in 3D, then the move; returns the
+    drone moves that ended inside an obstacle.
+
+    ``flags``: ``(alpha, detects, masked)``, the alpha and detecting drones by sorted
+    position, and whether any drone has failed (``gone``, by sorted position: those
+    neither move nor turn). ``dem``, ``avoid`` (3, N): the demanded and avoidance
+    headings; ``sums``: the rows ``AX`` ... ``FZ3`` of the pair pass (or the radio's);
+    ``drawn`` (N, 2): the noise draws. ``settings``: ``(box, noisy, c_speed, scale_back,
+    v_max, cap)``, c_speed = c_align v0 and cap = min(v0, v_max); ``dynamics``:
+    ``(limited, vel, dv_max, turning, omega_max, cos_om, sin_om)`` (vel by label,
+    updated in place when ``limited``); ``obstacles``: ``(kind, geometry)``.
+    """
+    alpha, detects, masked = flags
+    box, noisy, c_speed, scale_back, v_max, cap = settings
+    limited, vel, dv_max, turning, omega_max, cos_om, sin_om = dynamics
+    ob_kind, ob_geom = obstacles
+    m_obs = ob_kind.shape[0]
+    px = st[X]
+    py = st[Y]
+    pz = st[Z]
+    hits = 0.0
+    for p in range(st.shape[1]):
+        if masked and gone[p]:  # a failed drone neither moves nor turns
+            continue
+        i = ids[p]
+        c = drawn[p, 0]
+        ph = drawn[p, 1]
+        if alpha[p]:  # flies its demanded heading at v0 (capped at v_max)
+            a, b, cz = dem[0, p], dem[1, p], dem[2, p]
+            if noisy:
+                a, b, cz = cap_turn(a, b, cz, c, ph)
+            vx = cap * a
+            vy = cap * b
+            vz = cap * cz
+        else:
+            if detects[p]:  # regulation off: avoidance as the alignment heading
+                a, b, cz = avoid[0, p], avoid[1, p], avoid[2, p]
+            else:
+                a, b, cz = _unit(sums[AX, p], sums[AY, p], sums[AZ, p], st[EX, p], st[EY, p],
+                                 st[EZ, p])  # fmt: skip
+            if noisy:
+                a, b, cz = cap_turn(a, b, cz, c, ph)
+            vx = c_speed * a + sums[FX3, p] * scale_back
+            vy = c_speed * b + sums[FY3, p] * scale_back
+            vz = c_speed * cz + sums[FZ3, p] * scale_back
+            norm = _norm3(vx, vy, vz)
+            if norm > 0.0:
+                # (Below v_max the factor is norm / norm = 1 exactly: a branch around the
+                # division gives the same bits, but the speed of a flight is about v_max,
+                # so the branch is mispredicted half the time: 4 % slower, measured.)
+                scale = min(norm, v_max) / norm
+                a = vx / norm
+                b = vy / norm
+                cz = vz / norm
+                vx *= scale
+                vy *= scale
+                vz *= scale
+            else:  # no velocity: the heading is kept
+                a = st[EX, p]
+                b = st[EY, p]
+                cz = st[EZ, p]
+        if limited:  # dynamics: the velocity change and the turn of a step bounded
+            vx, vy, vz, changed = bounded_velocity3(
+                (vx, vy, vz), (vel[i, 0], vel[i, 1], vel[i, 2]), (st[EX, p], st[EY, p],
+                st[EZ, p]), dv_max, turning, omega_max, cos_om, sin_om,
+            )  # fmt: skip
+            if changed:
+                norm = _norm3(vx, vy, vz)
+                if norm > 0.0:
+                    a = vx / norm
+                    b = vy / norm
+                    cz = vz / norm
+                else:
+                    a = st[EX, p]
+                    b = st[EY, p]
+                    cz = st[EZ, p]
+            vel[i, 0] = vx
+            vel[i, 1] = vy
+            vel[i, 2] = vz
+        xn = px[p] + vx
+        yn = py[p] + vy
+        zn = pz[p] + vz
+        for mo in range(m_obs):
+            if signed_distance3(ob_kind[mo], ob_geom[mo], xn, yn, zn) < 0.0:
+                hits += 1.0
+        if box > 0.0:
+            xn = wrap_coordinate(xn, box)
+            yn = wrap_coordinate(yn, box)
+            zn = wrap_coordinate(zn, box)
+        px[p] = xn
+        py[p] = yn
+        pz[p] = zn
+        st[EX, p] = a
+        st[EY, p] = b
+        st[EZ, p] = cz
+    return hits
+
+
+@njit(cache=True, nogil=True)
+def run3(drones, model, path, obstacles, control, rng, measures, snapshots, real=None):
+    """Run one 3D alignment trial or flight in place; returns ``(last_step, k_con)``.
+
+    The 2D engine's records (``kernels.engine.run``) with 3-vectors:
+
+    drones, by label: ``(pos, e, informed, demanded, target, arrivals)``:
+        float64 (N, 3) positions and unit headings (overwritten with the last
+        step's), bool (N,) the alpha drones of an alignment trial, the drones
+        that know the path in a flight, float64 (N, 3) each one's constant
+        demanded heading (unused with waypoints), int64 (N,) its current
+        waypoint and the waypoints it has reached (in place).
+    model: ``(velocity, box, radius, speed, noise, weights, coefficients,
+        regulation, noise_model, include_self)``: velocity ``VICSEK`` (an
+        alignment trial) or ``FLOCKING`` (a flight); box 0.0 for open space;
+        weights ``[unused, k_0, ..., k_H]`` by layer code; coefficients
+        (FLOCKING) float64 (7,) ``c_align, r_align, c_rep, r_rep, c_att,
+        r_att, v_max``; regulation: detecting drones become alpha (eq. 14);
+        noise_model ``ANGULAR``, ``VECTORIAL`` or ``VECTORIAL_UNIT`` and
+        include_self (VICSEK only; a flight's noise is angular).
     path: ``(wp, closed, heading, laps)``: waypoints float64 (P, 3) (P = 0:
         none), heading float64 (3,) the constant heading the cross-track is
-        measured along (NaN with waypoints), laps as in 2D.
+        measured along (NaN with waypoints), laps as in 2D
+        (:func:`no_path3`: none).
     obstacles (M): ``(kind, geometry, detection, fixed)``: int64 (M,),
-        float64 (M, 6), (M,), (M, 3) (rows of NaN: along the surface).
-    control: ``(max_steps, threshold, patience, reference, safety)``:
-        reference float64 (3,), NaN for the flock's mean heading.
+        float64 (M, 6), (M,), (M, 3) (rows of NaN: along the surface;
+        :func:`no_obstacles3`: none).
+    control: ``(max_steps, every, threshold, patience, reference, safety)``:
+        snapshots every ``every`` steps (0: none); threshold NaN never stops
+        on it; reference float64 (3,), NaN for the flock's normalised mean
+        heading (VEM); safety: the collision distance (FLOCKING).
     measures, one row a step (each off when of length 0): ``(deg, phi,
         counts, waypoint, track, mean_distance, closest, totals,
         following)`` as the 2D engine's, and following: bool (N,), gets the
-        drones in the informed drones' connected component at the end.
-    snapshots: ``(every, pos, e, layer, flag)``: every ``every`` steps (0:
-        none) the positions and unit headings, float64 (S, N, 3), the layer
-        codes and the scenario flags s_i (1 informed + 2 detecting), int8
-        (S, N), by label; S = max_steps // every + 1 (the 2D engine's
-        snapshots with 3-vectors).
-    real (None: none of these; docs/realworld.md, "In 3D"): the 2D engine's
-        record with 3-vectors: ``((dv_max, omega_max, vel), (fail_at, hazard,
-        wrecks), (cohesion, connectivity, separation), (settings, key,
-        delivered, lost))``, vel float64 (N, 3) by label (each drone's
-        velocity at step 0, overwritten with the last step's). Dynamics: the
-        desired velocity clamped by :func:`bounded_velocity3`; faults: a drone
-        failed by step k is masked out of every neighbour stage (its x reads
-        as +inf there), neither moves nor turns, and the hazard draws one
-        uniform a live drone after the noise (in label order); the swarm
-        metrics by :func:`live_cohesion3` and :func:`largest_component3`;
-        the radio by :func:`radio_receive3` (stage 4: layers) and
-        :func:`radio_sums3` (the velocity terms), the pair pass then counting
-        the pair statistics (physical).
+        drones in the informed drones' connected component at the end
+        (FLOCKING; :func:`no_flight_measures3`: the last six off).
+    snapshots: ``(pos, e, layer, flag)``: every ``every`` steps the positions
+        and unit headings, float64 (S, N, 3), the layer codes and the
+        scenario flags s_i (1 informed + 2 detecting; off when of length 0),
+        int8 (S, N), by label; S = max_steps // every + 1.
+    real (FLOCKING only; None: none of these; docs/realworld.md, "In 3D"):
+        the 2D engine's record with 3-vectors: ``((dv_max, omega_max, vel),
+        (fail_at, hazard, wrecks), (cohesion, connectivity, separation),
+        (settings, key, delivered, lost))``, vel float64 (N, 3) by label
+        (each drone's velocity at step 0, overwritten with the last step's).
+        Dynamics: the desired velocity clamped by :func:`bounded_velocity3`;
+        faults: a drone failed by step k is masked out of every neighbour
+        stage (its x reads as +inf there), neither moves nor turns, and the
+        hazard draws one uniform a live drone after the noise (in label
+        order); the swarm metrics by :func:`live_cohesion3` and
+        :func:`largest_component3`; the radio by :func:`radio_receive3`
+        (stage 4: layers) and :func:`radio_sums3` (the velocity terms), the
+        pair pass then counting the pair statistics (physical).
     """
-    pos, e_in, knows, demanded, target, arrivals = drones
-    box, radius, speed, noise, weights, coefficients, regulation = model
+    pos, e_in, informed, demanded, target, arrivals = drones
+    velocity, box, radius, speed, noise, weights, coefficients, regulation = model[:8]
+    noise_model, include_self = model[8], model[9]
     wp, closed, path_heading, laps = path
     ob_kind, ob_geom, ob_detect, ob_fixed = obstacles
-    max_steps, threshold, patience, reference, safety = control
+    max_steps, every, threshold, patience, reference, safety = control
     deg_out, phi_out, counts, waypoint, track, mean_distance, closest, totals, following = measures
-    every, snap_pos, snap_e, snap_layer, snap_flag = snapshots
+    snap_pos, snap_e, snap_layer, snap_flag = snapshots
     n = pos.shape[0]
     m_obs = ob_kind.shape[0]
     hops = weights.shape[0] - 2
+    flocking = velocity == FLOCKING
+    if flocking:  # (the noise variants are the alignment models')
+        noise_model = ANGULAR
+        include_self = False
+    vectorial = noise_model != ANGULAR
     st = np.empty((NROW, n))
     for i in range(n):
         for a in range(3):
             st[a, i] = pos[i, a]
             st[3 + a, i] = e_in[i, a]
-    kn = knows.copy()
+    kn = informed.copy()
     ids = np.arange(n)
     spare = (np.empty_like(st), np.empty_like(kn), np.empty_like(ids))
     cell = np.empty(n, np.int64)
@@ -1814,25 +1888,43 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
     runs = (np.empty(27, np.int64), np.empty(27, np.int64), np.empty((27, 3)))
     layer = np.empty(n, np.int64)
     queue = np.empty(n, np.int64)
-    regulated = np.zeros(n, np.bool_)
-    detects = np.zeros(n, np.bool_)
-    avoid = np.zeros((3, n))
-    dem = np.zeros((3, n))
+    # By sorted position; of length 0 where unused (an alignment trial allocates what the
+    # alignment loop did: docs/3d.md, "One engine").
+    regulated = np.zeros(n if m_obs > 0 or flocking else 0, np.bool_)
+    detects = np.zeros(n if m_obs > 0 or flocking or snap_flag.shape[0] > 0 else 0, np.bool_)
+    avoid = np.zeros((3, n if m_obs > 0 else 0))
+    dem = np.empty((3, n))  # (an alpha drone's, written in stage 3 before it is read)
+    nf = n if flocking else 0
+    nv = n - nf
     wv = np.empty((3, n))
-    sums = np.empty((NSUM3, n))
+    sums = np.empty((NSUM3, nf))
+    # The alignment's sums (w_i, and W_i for the vectorial noise models).
+    vicsek_work = (wv, np.empty(nv if vectorial else 0), np.empty((3, nv)),
+                   np.empty(nv if vectorial else 0))  # fmt: skip
     noisy = noise > 0.0
     draws = np.zeros((n, 2))
     drawn = np.zeros((n, 2))  # the draws by sorted position
-    c_lo = -1.0 if noise >= _TWO_PI else math.cos(0.5 * noise)
-    c_align, r_align, c_rep, r_rep, c_att, r_att, v_max = (
-        coefficients[0], coefficients[1], coefficients[2], coefficients[3],
-        coefficients[4], coefficients[5], coefficients[6],
-    )  # fmt: skip
-    reach = max(radius, r_align, r_att, safety)
-    e_f = math.frexp(max(c_rep, c_att))[1]
-    forces = (r_rep, r_att, math.ldexp(c_rep, -e_f) / r_rep,
-              math.ldexp(c_att, -e_f) / (r_att - r_rep))  # fmt: skip
-    ra2 = r_align * r_align
+    c_lo = -1.0 if vectorial or noise >= _TWO_PI else math.cos(0.5 * noise)
+    # Stage parameters. A flight's c_rep and c_att go into the pass scaled by the power
+    # of two that puts the larger in [0.5, 1) (exact), the sums scaled back after.
+    reach = radius
+    c_align = 0.0
+    v_max = speed
+    forces = (0.0, 0.0, 0.0, 0.0)
+    e_f = 0
+    ra2 = 0.0
+    radio_reach = radius
+    if flocking:
+        c_align, r_align, c_rep, r_rep, c_att, r_att, v_max = (
+            coefficients[0], coefficients[1], coefficients[2], coefficients[3],
+            coefficients[4], coefficients[5], coefficients[6],
+        )  # fmt: skip
+        reach = max(radius, r_align, r_att, safety)
+        e_f = math.frexp(max(c_rep, c_att))[1]
+        forces = (r_rep, r_att, math.ldexp(c_rep, -e_f) / r_rep,
+                  math.ldexp(c_att, -e_f) / (r_att - r_rep))  # fmt: skip
+        ra2 = r_align * r_align
+        radio_reach = max(radius, r_align, r_att)
     scale_back = math.ldexp(1.0, e_f)
     reach2 = reach * reach
     s2 = safety * safety
@@ -1847,20 +1939,24 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
     p_count = wp.shape[0]
     lead = -1
     for i in range(n):
-        if knows[i]:
+        if informed[i]:
             lead = i
             break
+    # A constant heading's path is the line through the informed drone's start, or with
+    # no informed drone through the flock's starting centroid.
     origin = np.zeros(3)
-    for a in range(3):
-        if lead >= 0:
-            origin[a] = pos[lead, a]
-        elif n > 0:
-            origin[a] = np.mean(pos[:, a])
+    if waypoint.shape[0] > 0:
+        for a in range(3):
+            if lead >= 0:
+                origin[a] = pos[lead, a]
+            elif n > 0:
+                origin[a] = np.mean(pos[:, a])
     streak = 0
     k_first = 0
     k_con = -1
     k = 0
     cap = min(speed, v_max)
+    move = (box, noisy, c_align * speed, scale_back, v_max, cap)
     # Real-world conditions: all off unless ``real`` is given (then compiled apart).
     dv_max = math.inf
     omega_max = math.pi
@@ -1881,11 +1977,12 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
         fail_at, hazard, wrecks = faults_in
         coh_out, con_out, sep_out = swarm_out
         radio_set, radio_key, sent_out, lost_out = radio_in
-    limited = dv_max < math.inf or omega_max < math.pi
+    limited = flocking and (dv_max < math.inf or omega_max < math.pi)
     turning = omega_max < math.pi
     cos_om = math.cos(omega_max)
     sin_om = math.sin(omega_max)
-    faults = fail_at.shape[0] > 0
+    bounds = (limited, vel, dv_max, turning, omega_max, cos_om, sin_om)
+    faults = flocking and fail_at.shape[0] > 0
     record_coh = coh_out.shape[0] > 0
     record_con = con_out.shape[0] > 0
     record_sep = sep_out.shape[0] > 0
@@ -1896,7 +1993,7 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
     wreck_pairs_seen = 0.0
     # Radio: the broadcasts of the last delay + 1 steps by slot and label, each
     # receiver's kept messages (csr) and the scratch space.
-    radio = radio_set[0] > 0.0
+    radio = flocking and radio_set[0] > 0.0
     delay = int(radio_set[2]) if radio else 0
     slots = delay + 1 if radio else 0
     nr_ = n if radio else 0
@@ -1906,7 +2003,6 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
     csr = (np.zeros(nr_ + 1, np.int64), np.empty(cap0, np.int64), np.empty((7, cap0)))
     work = radio_work3(nr_)
     record_radio = sent_out.shape[0] > 0
-    radio_reach = max(radius, r_align, r_att)
     while True:
         # 1. Cells.
         grid, brute, start, (st, kn, ids), spare = sort_cells3((st, kn, ids), spare, box,
@@ -2033,51 +2129,56 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
                 mean_distance[k, mo] = distance_sum[mo] / n
         if every > 0 and k % every == 0:
             row = k // every
+            flags = snap_flag.shape[0] > 0
             for p in range(n):
                 i = ids[p]
                 for a in range(3):
                     snap_pos[row, i, a] = st[a, p]
                     snap_e[row, i, a] = st[3 + a, p]
                 snap_layer[row, i] = layer[p]
-                snap_flag[row, i] = (1 if kn[p] else 0) + (2 if detects[p] else 0)
-        for p in range(n):
-            w = weights[layer[p]]
-            wv[0, p] = w * st[EX, p]
-            wv[1, p] = w * st[EY, p]
-            wv[2, p] = w * st[EZ, p]
-        if masked:
+                if flags:
+                    snap_flag[row, i] = (1 if kn[p] else 0) + (2 if detects[p] else 0)
+        if flocking:
+            # Every pair term of the step in one pass: alignment, repulsion, attraction
+            # (eq. 16-17), and the closest pairs and collisions.
             for p in range(n):
-                if gone[p]:
-                    hold[p] = px[p]
-                    px[p] = math.inf
-        step2 = flight_sums3(st, wv, box, grid, start, brute, ra2, forces, reach2, s2,
-                             math.inf if record_sep else best2, sums)  # fmt: skip
-        for p in range(n):
-            if masked and gone[p]:
-                continue
-            close_pairs += 0.5 * (sums[CLOSE3, p] - self_close)
-            if sums[ZERO3, p] > 1.0:  # another drone at the same point
-                step2 = 0.0
-        best2 = min(best2, step2)
-        if radio:  # alignment and forces from the kept messages (the pairs: statistics alone)
-            radio_sums3(csr, alpha, gone, ring[3][src, hops - 1], weights, ra2, forces, sums)
-        if masked:
+                w = weights[layer[p]]
+                wv[0, p] = w * st[EX, p]
+                wv[1, p] = w * st[EY, p]
+                wv[2, p] = w * st[EZ, p]
+            if masked:
+                for p in range(n):
+                    if gone[p]:
+                        hold[p] = px[p]
+                        px[p] = math.inf
+            step2 = flight_sums3(st, wv, box, grid, start, brute, ra2, forces, reach2, s2,
+                                 math.inf if record_sep else best2, sums)  # fmt: skip
             for p in range(n):
-                if gone[p]:
-                    px[p] = hold[p]
-            if s2 > 0.0:
-                wreck_pairs_seen += wreck_pairs3(st, gone, box, s2, grid, start, brute, runs)
-        if record_sep:
-            sep_out[k] = math.sqrt(step2)
-        if record_coh:
-            coh_out[k] = live_cohesion3(st, gone, box)
-        if record_con:
-            con_out[k] = (
-                largest_component3(st, gone, box, radius, grid, start, brute, runs, label, queue)
-                / (n - n_gone)
-                if n_gone < n
-                else math.nan
-            )
+                if masked and gone[p]:
+                    continue
+                close_pairs += 0.5 * (sums[CLOSE3, p] - self_close)
+                if sums[ZERO3, p] > 1.0:  # another drone at the same point
+                    step2 = 0.0
+            best2 = min(best2, step2)
+            if radio:  # alignment and forces from the kept messages (the pairs: statistics)
+                radio_sums3(csr, alpha, gone, ring[3][src, hops - 1], weights, ra2, forces,
+                            sums)  # fmt: skip
+            if masked:
+                for p in range(n):
+                    if gone[p]:
+                        px[p] = hold[p]
+                if s2 > 0.0:
+                    wreck_pairs_seen += wreck_pairs3(st, gone, box, s2, grid, start, brute, runs)
+            if record_sep:
+                sep_out[k] = math.sqrt(step2)
+            if record_coh:
+                coh_out[k] = live_cohesion3(st, gone, box)
+            if record_con:
+                con_out[k] = math.nan
+                if n_gone < n:
+                    big = largest_component3(st, gone, box, radius, grid, start, brute, runs,
+                                             label, queue)  # fmt: skip
+                    con_out[k] = big / (n - n_gone)
         # 6. Stop.
         if stop_on_deg:
             streak, k_first, stopped = patience3(deg, threshold, patience, k, streak, k_first)
@@ -2098,77 +2199,13 @@ def fly3(drones, model, path, obstacles, control, rng, measures, snapshots, real
                 if fail_at[i] > k and rng.uniform(0.0, 1.0) < hazard:
                     fail_at[i] = k + 1
         # 8. Velocity, 9. move.
-        for p in range(n):
-            if masked and gone[p]:  # a failed drone neither moves nor turns
-                continue
-            i = ids[p]
-            c = drawn[p, 0]
-            ph = drawn[p, 1]
-            if alpha[p]:  # flies its demanded heading at v0 (capped at v_max)
-                a, b, cz = dem[0, p], dem[1, p], dem[2, p]
-                if noisy:
-                    a, b, cz = cap_turn(a, b, cz, c, ph)
-                vx = cap * a
-                vy = cap * b
-                vz = cap * cz
-            else:
-                if detects[p]:  # regulation off: avoidance as the alignment heading
-                    a, b, cz = avoid[0, p], avoid[1, p], avoid[2, p]
-                else:
-                    a, b, cz = _unit(sums[AX, p], sums[AY, p], sums[AZ, p], st[EX, p],
-                                     st[EY, p], st[EZ, p])  # fmt: skip
-                if noisy:
-                    a, b, cz = cap_turn(a, b, cz, c, ph)
-                vx = c_align * speed * a + sums[FX3, p] * scale_back
-                vy = c_align * speed * b + sums[FY3, p] * scale_back
-                vz = c_align * speed * cz + sums[FZ3, p] * scale_back
-                norm = _norm3(vx, vy, vz)
-                if norm > 0.0:
-                    scale = min(norm, v_max) / norm
-                    a = vx / norm
-                    b = vy / norm
-                    cz = vz / norm
-                    vx *= scale
-                    vy *= scale
-                    vz *= scale
-                else:  # no velocity: the heading is kept
-                    a = st[EX, p]
-                    b = st[EY, p]
-                    cz = st[EZ, p]
-            if limited:  # dynamics: the velocity change and the turn of a step bounded
-                vx, vy, vz, changed = bounded_velocity3(
-                    (vx, vy, vz), (vel[i, 0], vel[i, 1], vel[i, 2]), (st[EX, p], st[EY, p],
-                    st[EZ, p]), dv_max, turning, omega_max, cos_om, sin_om,
-                )  # fmt: skip
-                if changed:
-                    norm = _norm3(vx, vy, vz)
-                    if norm > 0.0:
-                        a = vx / norm
-                        b = vy / norm
-                        cz = vz / norm
-                    else:
-                        a = st[EX, p]
-                        b = st[EY, p]
-                        cz = st[EZ, p]
-                vel[i, 0] = vx
-                vel[i, 1] = vy
-                vel[i, 2] = vz
-            xn = px[p] + vx
-            yn = py[p] + vy
-            zn = pz[p] + vz
-            for mo in range(m_obs):
-                if signed_distance3(ob_kind[mo], ob_geom[mo], xn, yn, zn) < 0.0:
-                    hits += 1.0
-            if box > 0.0:
-                xn = wrap_coordinate(xn, box)
-                yn = wrap_coordinate(yn, box)
-                zn = wrap_coordinate(zn, box)
-            px[p] = xn
-            py[p] = yn
-            pz[p] = zn
-            st[EX, p] = a
-            st[EY, p] = b
-            st[EZ, p] = cz
+        if flocking:
+            hits += flight_move3(st, ids, (alpha, detects, masked), dem, avoid, sums, drawn,
+                                 gone, move, bounds, (ob_kind, ob_geom))  # fmt: skip
+        else:
+            vicsek_move3(st, alpha, dem, layer, weights,
+                         (box, radius, speed, noise, noise_model, include_self), grid, start,
+                         brute, drawn, vicsek_work)  # fmt: skip
         k += 1
     # The followers: the informed drones' connected component of the final state.
     if following.shape[0] > 0:
