@@ -469,3 +469,122 @@ def test_nearest_is_the_full_sorts_first_k(seed):
     kradio._nearest(mj, md2, c, keep, rank)
     want = sorted(range(c), key=lambda e: (md2[e], mj[e]))[:keep]
     assert list(rank[:keep]) == want
+
+
+# --- the compiled pieces against plain oracles ---------------------------------------
+
+
+RECEIVE_DENSE = {"n": 900, "box": 6.0, "p_loss": 0.3, "max_nb": 7}
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_receive_matches_the_oracle_in_dense_exact_blocks(delay):
+    """Blocks inside the box of more than 64 candidates (the exact pass, 64 at a time)."""
+    inputs, src = receive_case(12, **RECEIVE_DENSE)
+    sent_x, sent_y = inputs[4][0][src], inputs[4][1][src]
+    side = 6.0 / 5  # (5 cells a side: the block of cell (1, 1) is inside the box)
+    assert ((sent_x < 3 * side) & (sent_y < 3 * side)).sum() > 3 * 64
+    dst = src if delay == 0 else 0
+    want_kept, want_codes, want_sums, want_delivered, want_lost = oracle_receive(
+        inputs, 7, src, dst
+    )
+    csr, codes, sums, delivered, lost = engine_receive(inputs, 7, src, dst)
+    assert (delivered, lost) == (want_delivered, want_lost) and lost > 0
+    assert codes == want_codes
+    scale = 1.0 + np.abs(np.array(want_sums)).max()
+    assert np.abs(sums - np.array(want_sums)).max() <= TOL * scale
+    if delay == 0:
+        off, nj, ndx, ndy, nd2, nu, nv = csr
+        for p, heard in enumerate(want_kept):
+            at = slice(off[p], off[p + 1])
+            got = list(zip(nd2[at], nj[at], ndx[at], ndy[at], nu[at], nv[at], strict=True))
+            assert [tuple(map(float, m)) for m in got] == [tuple(map(float, m)) for m in heard]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_keep_arrived_is_the_documented_loss_draw(seed):
+    """The integer loss test (top 53 bits against _loss_bound) is control.arrives, bit for
+    bit: at random p_loss, and at p_loss a message's draw (not lost: u < p_loss) or next to it."""
+    rng = np.random.default_rng(seed)
+    key = int(rng.integers(0, 2**63))
+    k, i = int(rng.integers(0, 1000)), int(rng.integers(0, 500))
+    c = 60
+    mj = rng.permutation(500)[:c].astype(np.int64)
+    draws = [link_uniform(key, k, i, int(j), 0) for j in mj]
+    u0 = draws[int(rng.integers(0, c))]
+    cases = [float(rng.random()), u0, float(np.nextafter(u0, 1.0)),
+             float(np.nextafter(u0, 0.0)), 1.0, 5e-324, 0.5]  # fmt: skip
+    hk = np.uint64(kradio._chain(np.uint64(kradio._chain(np.uint64(key), k)), i))
+    for p in cases:
+        mt = np.arange(c)
+        js = mj.copy()
+        md2 = rng.random(c)
+        d2 = md2.copy()
+        kept = kradio._keep_arrived(hk, kradio._loss_bound(p), c, mt, js, md2)
+        want = [e for e in range(c) if arrives(key, k, i, int(mj[e]), p)]
+        assert kept == len(want), p
+        assert list(mt[:kept]) == want and list(js[:kept]) == list(mj[want])
+        assert np.array_equal(md2[:kept], d2[want])
+        assert [draws[e] >= p for e in range(c)] == [e in want for e in range(c)]
+    assert kradio._loss_bound(0.0) == 0 and kradio._loss_bound(1.0) == 2**53
+
+
+def _stats_oracle(x, y, box, reach2, s2):
+    """CLOSE and ZERO per drone (each counting itself) and the smallest d^2 in (0, reach2]."""
+    with np.errstate(invalid="ignore"):
+        dx, dy = oracle.displacements(x, y, box)
+        d2 = dx * dx + dy * dy
+    near = (d2 > 0.0) & (d2 <= reach2)
+    return (
+        (d2 < s2).sum(1).astype(float),
+        (d2 == 0.0).sum(1).astype(float),
+        (d2[near].min() if near.any() else math.inf),
+    )
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize(("n", "box"), [(400, 9.0), (300, 0.0), (30, 2.5), (500, 3.2)])
+def test_pair_stats_are_the_flight_pass_statistics(seed, n, box):
+    """radio.pair_stats: exactly all_sums(stats_only)'s counts and minimum, and numpy's."""
+    from flocknav.kernels import flocking
+    from flocknav.kernels.grid import grid_shape, is_small_box
+    from flocknav.kernels.stages import resort
+
+    rng = np.random.default_rng(seed)
+    side = box if box > 0 else 7.0
+    x = rng.uniform(0.0, np.nextafter(side, 0.0), n)
+    y = rng.uniform(0.0, np.nextafter(side, 0.0), n)
+    x[1], y[1] = x[0], y[0]  # two drones at one point
+    x[5:8], y[5:8] = x[20] + 0.03, y[20]  # three at one point, 0.03 from a fourth
+    s = np.zeros((5, n))
+    s[0], s[1] = x, y
+    reach, safety = 1.0, 0.1
+    grid = grid_shape(s[0], s[1], box, reach)
+    brute = is_small_box(grid[0], box)
+    start = np.zeros(grid[0] * grid[1] + 1, np.int64)
+    if not brute:
+        out = np.empty_like(s)
+        resort(s, np.zeros(n, bool), np.arange(n), grid, np.empty(n, np.int64), start, out,
+               np.zeros(n, bool), np.empty(n, np.int64))  # fmt: skip
+        s = out
+    s[0, 3] = math.inf  # a failed drone, masked as the engine masks it
+    args = (s, box, grid, start, brute, reach**2, safety**2)
+    got = np.full((flocking.NSUM, n), np.nan)
+    best2, band = kradio.pair_stats(*args, math.inf, got, kradio.stats_band(1))  # (grown)
+    want = np.full_like(got, np.nan)
+    none = np.empty(0)
+    want2 = flocking.all_sums(s, none, none, box, grid, start, brute, 0.0, (0.0, 0.0, 0.0, 0.0),
+                              reach**2, safety**2, math.inf, want, True)  # fmt: skip
+    assert best2 == want2
+    rows = [flocking.CLOSE, flocking.ZERO, flocking.MIND2]
+    assert np.array_equal(got[rows], want[rows])
+    close, zero, near2 = _stats_oracle(s[0], s[1], box, reach**2, safety**2)
+    assert np.array_equal(got[flocking.CLOSE], close)
+    assert np.array_equal(got[flocking.ZERO], zero)
+    assert best2 == pytest.approx(near2, rel=1e-12)
+    assert zero.max() >= 2.0  # (the coincident drones, one of them perhaps the failed one)
+    # A flight's best so far below every pair: no closest search, best2 unchanged.
+    again = np.full_like(got, np.nan)
+    assert kradio.pair_stats(*args, 0.0, again, band)[0] == 0.0
+    assert np.array_equal(again[rows[:2]], got[rows[:2]])
+    assert np.isinf(again[flocking.MIND2]).all()

@@ -64,8 +64,9 @@ them: the plain flight is the one above, bit for bit and as fast. Given:
   (:func:`~flocknav.kernels.radio.radio_sums`; with a delay, taken in
   stage 4 already, message by message as they are kept), each weighted by
   the layer its sender broadcast; the pair pass of stage 5 then counts the
-  pair statistics alone (collisions, the closest pair: physical). No draw
-  is taken from ``rng``.
+  pair statistics alone (collisions, the closest pair: physical;
+  :func:`~flocknav.kernels.radio.pair_stats`). No draw is taken from
+  ``rng``.
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ from flocknav.kernels.flocking import (
 )
 from flocknav.kernels.grid import grid_shape, is_small_box, minimum_image, wrap_coordinate
 from flocknav.kernels.obstacles import avoidance_heading, crosses, signed_distance
-from flocknav.kernels.radio import radio_receive, radio_sums, radio_work
+from flocknav.kernels.radio import pair_stats, radio_receive, radio_sums, radio_work, stats_band
 from flocknav.kernels.stages import (
     NROW,
     TH,
@@ -302,6 +303,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     csr = (np.zeros(nr_ + 1, np.int64), np.empty(cap0, np.int64), np.empty(cap0),
            np.empty(cap0), np.empty(cap0), np.empty(cap0), np.empty(cap0))  # fmt: skip
     work = radio_work(nr_)
+    band = stats_band(nr_)  # (the radio's pair statistics)
     record_radio = sent_out.shape[0] > 0
     sequential = not flocking and update == SEQUENTIAL
     if flocking:  # (the noise variants are the alignment models')
@@ -554,10 +556,14 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                     if gone[p]:
                         hold[p] = px[p]
                         px[p] = math.inf
-            step2 = all_sums(
-                st, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2,
-                math.inf if record_sep else best2, sums, radio,
-            )  # fmt: skip
+            if radio:  # (the pairs' statistics alone, from positions alone)
+                step2, band = pair_stats(st, box, grid, start, brute, reach2, s2,
+                                         math.inf if record_sep else best2, sums, band)  # fmt: skip
+            else:
+                step2 = all_sums(
+                    st, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2,
+                    math.inf if record_sep else best2, sums, radio,
+                )  # fmt: skip
             for p in range(n):
                 if masked and gone[p]:
                     continue

@@ -8,8 +8,10 @@ Streams: 0 the loss draw; 1, 2 the received position's Box-Muller pair; 3, 4
 the received heading's.
 
 :func:`flocknav.kernels.engine.run` calls :func:`radio_receive` (stage 4:
-what each drone receives and keeps, and the layers from it) and
-:func:`radio_sums` (the velocity terms from the kept messages).
+what each drone receives and keeps, and the layers from it),
+:func:`radio_sums` (the velocity terms from the kept messages, without a
+delay) and :func:`pair_stats` (stage 5: the physical pair statistics,
+collisions and the closest pair, on the true positions).
 """
 
 from __future__ import annotations
@@ -18,11 +20,28 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.cpython.unsafe.numbers import trailing_zeros
 
-from flocknav.kernels.flocking import CA, FX, FY, SA, _is_gone
-from flocknav.kernels.grid import block_runs, cell_index, grid_shape, minimum_image
-from flocknav.kernels.stages import X, Y, turn
+from flocknav.kernels.flocking import (
+    CA,
+    CLOSE,
+    FX,
+    FY,
+    MIND2,
+    SA,
+    ZERO,
+    _closest,
+    _is_gone,
+    all_sums,
+)
+from flocknav.kernels.grid import block_runs, cell_index, grid_shape, minimum_image, wrap_cell
+from flocknav.kernels.stages import PAD, X, Y, turn
 
+# The receiver loop calls no function that takes an array unless it is inlined
+# (numba's IR inlining, inline="always"): each array passed to a compiled call
+# costs two atomic reference-count updates, and at one call a receiver these
+# were a tenth of the radio's time.
+_block_runs = njit(nogil=True, inline="always")(block_runs.py_func)  # (grid.block_runs)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
@@ -83,24 +102,28 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     ``csr``: ``(off, nj, ndx, ndy, nd2, nu, nv)``, each receiver's kept
     messages (by sorted position; grown as needed); ``work``: scratch
     (:func:`radio_work`): the sender grid (the senders that broadcast, sorted
-    by cell: labels ``order``, each label's place ``where`` (-1: none), sent
-    positions ``bx, by``, cell starts ``cstart``), the senders of the
-    current block of cells, and one receiver's candidates and messages.
+    by cell: labels ``order``, sent positions ``bx, by``, cell starts
+    ``cstart``), the senders of the current block of cells, one receiver's
+    candidates and messages, and the senders' weighted headings.
 
     A receiver's candidates are the senders of the 3 x 3 block of cells
     around it, in the order of the cells (row by row) and, within a cell, of
     the labels. Receivers come sorted by the engine's cells (in the periodic
     box the same grid when there is no sensing noise), so a block's senders
     are copied once into one contiguous buffer, each at its image next to
-    the block (the runs' periodic shifts), and each receiver of the block
-    makes one branch-free pass over it: inside the box (no shift, no noise)
-    that pass is the exact test; across a periodic edge, or with sensing
-    noise, it keeps those within a hair more than the window, and only these
-    go through the exact test (by the minimum image), the hash and the
-    noise. Results do not depend on the first pass: it keeps every
-    candidate the exact test can accept, in the same order. The loss hashes
-    follow over the messages in range, then the nearest K
-    (:func:`_nearest`).
+    the block (the runs' periodic shifts), with their labels. Inside the box
+    (no shift, no noise) each receiver then makes one pass over the block
+    that vectorises, 64 candidates at a time: the exact range test and, with
+    loss, every candidate's loss draw, into bits of the messages in range
+    and of those that arrive; only the arrived are then visited, in order.
+    Across a periodic edge, in brute force, or with sensing noise
+    (:func:`_in_range`), a first pass keeps the candidates within a hair
+    more than the window, and only these go through the exact test (by the
+    minimum image) and the noise; then the loss draws
+    (:func:`_keep_arrived`). Results do not depend on the first pass: it
+    keeps every candidate the exact test can accept, in the same order, and
+    a loss draw of a message out of range decides nothing. Then the nearest
+    K (:func:`_nearest`).
 
     ``flight``: ``(weights, ra2, forces, out)`` as for :func:`radio_sums`.
     With a delay (``src != dst``) the senders' codes are all known already:
@@ -116,8 +139,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     rx, ry, ru, rv, rok, rcode = ring
     p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = radio
     off, nj, ndx, ndy, nd2, nu, nv = csr
-    order, where, cstart, cell, bx, by, cbx, cby, cq, cand, mq, mj = work[:12]
-    mdx, mdy, md2, rank, lossu, lo, hi, shx, shy = work[12:]
+    order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj = work[:11]
+    mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv = work[11:]
     n = s.shape[1]
     px = s[X]
     py = s[Y]
@@ -127,8 +150,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     weights, ra2, forces, out = flight
     r_rep, r_att, k_rep, k_att = forces
     inline = src != dst
-    best_code = np.empty(hops, np.int64)
     # Step k's broadcasts (a failed drone sends nothing).
+    masked = gone.shape[0] > 0  # (tested inline: no call with an array in the loops)
     n_alpha = 0
     for p in range(n):
         i = ids[p]
@@ -136,7 +159,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
         ry[dst, i] = py[p]
         ru[dst, i] = pu[p]
         rv[dst, i] = pv[p]
-        rok[dst, i] = not _is_gone(gone, p)
+        rok[dst, i] = not (masked and gone[p])
         rcode[dst, 0, i] = 1 if alpha[p] else far
         if alpha[p]:
             n_alpha += 1
@@ -167,12 +190,10 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     fill = cstart[ncell + 1 : 2 * ncell + 1]
     fill[:] = cstart[:ncell]
     for j in range(n):  # (labels in increasing order within a cell)
-        where[j] = -1
         if sending[j]:
             c = cell[j]
             t = fill[c]
             order[t] = j
-            where[j] = t
             bx[t] = sx[j]
             by[t] = sy[j]
             fill[c] = t + 1
@@ -190,12 +211,23 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     # A received position is at least (sent distance - sigma_pos rho) away: beyond
     # reach by more than rounding, it is out of range whatever its angle.
     slack = reach * (1.0 + 1e-9) + 1e-9 * box
+    turned = sigma_heading > 0.0
+    # A message is lost when its loss draw u = (h >> 11) 2^-53 is below p_loss: when the
+    # integer h >> 11 (< 2^53) is below p_loss 2^53 (exact), i.e. below its ceiling.
+    lossy = p_loss > 0.0
+    lose = _loss_bound(p_loss)
+    final = rcode[src, hops - 1]  # (the senders' weights: their last round's layer)
+    if inline and not turned:  # each sender's weighted heading, as each receiver weighs it
+        for j in range(n):
+            w = weights[final[j]]
+            wu[j] = w * ru[src, j]
+            wv[j] = w * rv[src, j]
     total = 0
     last = -1
     nb = 0
     exact = False  # (whether the block's pass is the exact test)
     for p in range(n):
-        if _is_gone(gone, p):  # a failed drone receives nothing
+        if masked and gone[p]:  # a failed drone receives nothing
             off[p + 1] = total
             if inline:
                 for rnd in range(1, hops):
@@ -209,13 +241,12 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
         xi = px[p]
         yi = py[p]
         hk = _chain(_chain(key, k), i)
-        me = where[i]
         if brute:
             nb = cstart[1]  # (every sender, each at its minimum image below)
         else:
             cc = cell_index(xi, yi, mx, my, h, x0, y0)
             if cc != last:  # (receivers come sorted by cell: mostly the last one's block)
-                nr = block_runs(cc, mx, my, box, cstart, lo, hi, shx, shy)
+                nr = _block_runs(cc, mx, my, box, cstart, lo, hi, shx, shy)
                 nb = 0
                 exact = not noisy_pos
                 for r in range(nr):
@@ -227,87 +258,51 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                         cbx[nb] = bx[q] + ex
                         cby[nb] = by[q] + ey
                         cq[nb] = q
+                        cj[nb] = order[q]
                         nb += 1
                 last = cc
-        c = 0
-        if exact:
-            # The messages in range, in candidate order, in one branch-free pass
-            # (every image its own: the minimum image's distance, exact).
-            for t in range(nb):
-                dx = xi - cbx[t]
-                dy = yi - cby[t]
-                d2 = dx * dx + dy * dy
-                q = cq[t]
-                mq[c] = q
-                md2[c] = d2
-                c += 1 if (d2 > 0.0) & (d2 <= lim2) & (q != me) else 0
-        else:
-            # The candidates: those within a hair more than the window (by the
-            # shifted images), in order; then the exact test.
-            m = 0
-            if brute:
-                for t in range(nb):
-                    cand[t] = t
-                m = nb
-            else:
-                for t in range(nb):
-                    ex = xi - cbx[t]
-                    ey = yi - cby[t]
-                    cand[m] = cq[t]
-                    m += 1 if ex * ex + ey * ey <= loose2 else 0
-            if not noisy_pos:
-                for t in range(m):
-                    q = cand[t]
-                    dx = minimum_image(xi - bx[q], box)
-                    dy = minimum_image(yi - by[q], box)
+        # The messages in range, in candidate order: labels mj, squared distances
+        # md2, and where their differences (receiver minus sender, the minimum
+        # image) are: mt, candidate t of the block (exact: xi - cbx[t], yi -
+        # cby[t]), else message t's (mdx[t], mdy[t]).
+        if exact:  # (in range, not shifted: the differences are the minimum images)
+            c = 0
+            heard = 0
+            for base in range(0, nb, 64):
+                # 64 candidates at a time, in a loop that vectorises: which are in
+                # range and, with loss, which of these arrive (their loss draws, for
+                # every candidate), as bits; then those kept, in order.
+                u0 = np.uint64(base)
+                kept = np.uint64(0)
+                for e in range(min(nb - base, 64)):
+                    t = u0 + np.uint64(e)  # (unsigned: no negative-index checks)
+                    dx = xi - cbx[t]
+                    dy = yi - cby[t]
                     d2 = dx * dx + dy * dy
-                    mq[c] = q
-                    md2[c] = d2
-                    c += 1 if (d2 > 0.0) & (d2 <= lim2) & (q != me) else 0
-            else:
-                for t in range(m):
-                    q = cand[t]
-                    xj = bx[q]
-                    yj = by[q]
-                    dx = minimum_image(xi - xj, box)
-                    dy = minimum_image(yi - yj, box)
-                    d2 = dx * dx + dy * dy
-                    if d2 > win2 or q == me:
-                        continue  # (no noise can bring it within reach)
-                    hs = _chain(hk, order[q])
-                    u1 = 1.0 - _uniform(_chain(hs, 1))  # (_gaussians(hs, 1), in two halves)
-                    rho = math.sqrt(-2.0 * math.log(u1))
-                    if math.sqrt(d2) - sigma_pos * rho * (1.0 + 1e-9) > slack:
-                        continue  # out of range whatever the angle: neither delivered nor lost
-                    u2 = _uniform(_chain(hs, 2))
-                    xj = xj + sigma_pos * (rho * math.cos(_TWO_PI * u2))
-                    yj = yj + sigma_pos * (rho * math.sin(_TWO_PI * u2))
-                    dx = minimum_image(xi - xj, box)
-                    dy = minimum_image(yi - yj, box)
-                    d2 = dx * dx + dy * dy
-                    if not (d2 > 0.0 and d2 <= lim2):
-                        continue  # out of range: neither delivered nor lost
-                    mq[c] = q
-                    mdx[c] = dx
-                    mdy[c] = dy
-                    md2[c] = d2
+                    j = cj[t]
+                    hit = (d2 > 0.0) & (d2 <= lim2) & (j != i)
+                    heard += 1 if hit else 0
+                    if lossy:
+                        hit = hit & (_chain(_chain(hk, j), 0) >> _S11 >= lose)
+                    kept |= (np.uint64(1) << np.uint64(e)) if hit else np.uint64(0)
+                while kept != 0:
+                    t = base + trailing_zeros(kept)
+                    kept &= kept - np.uint64(1)
+                    dx = xi - cbx[t]
+                    dy = yi - cby[t]
+                    mt[c] = t
+                    mj[c] = cj[t]
+                    md2[c] = dx * dx + dy * dy
                     c += 1
-        for e in range(c):
-            mj[e] = order[mq[e]]
-        if p_loss > 0.0:  # each in-range message lost with probability p_loss
-            for e in range(c):
-                lossu[e] = _uniform(_chain(_chain(hk, mj[e]), 0))
-            kept = 0
-            for e in range(c):
-                mq[kept] = mq[e]
-                mj[kept] = mj[e]
-                md2[kept] = md2[e]
-                if noisy_pos:
-                    mdx[kept] = mdx[e]
-                    mdy[kept] = mdy[e]
-                kept += 0 if lossu[e] < p_loss else 1
-            lost += c - kept
-            c = kept
+            lost += heard - c
+        else:
+            c = _in_range(xi, yi, i, nb, brute, noisy_pos, cbx, cby, cq, cand, order, bx, by,
+                          box, loose2, lim2, win2, hk, sigma_pos, slack,
+                          mt, mj, md2, mdx, mdy)  # fmt: skip
+            if lossy:  # each in-range message lost with probability p_loss
+                c0 = c
+                c = _keep_arrived(hk, lose, c, mt, mj, md2)
+                lost += c0 - c
         delivered += c
         # 3. The kept messages: all, or the nearest K (by distance, then label).
         keep = c
@@ -318,43 +313,44 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
             for e in range(c):
                 rank[e] = e
         if inline:  # the layer and the sums at once, from the kept messages
+            led = alpha[p]
             for rnd in range(1, hops):
-                best_code[rnd] = far
+                best = far
+                for t in range(0 if led else keep):
+                    e = rank[t]
+                    if md2[e] <= r2:
+                        best = min(best, rcode[src, rnd - 1, mj[e]])
+                rcode[dst, rnd, i] = 1 if led else min(far, best + 1)
             sa = 0.0
             ca = 0.0
             fx = 0.0
             fy = 0.0
-            led = alpha[p]
             for t in range(0 if led else keep):  # (an alpha drone's are neither)
                 e = rank[t]
                 j = mj[e]
                 d2 = md2[e]
-                if d2 <= r2:
-                    for rnd in range(1, hops):
-                        best_code[rnd] = min(best_code[rnd], rcode[src, rnd - 1, j])
                 if d2 <= ra2:
-                    hu = ru[src, j]
-                    hv = rv[src, j]
-                    if sigma_heading > 0.0:
+                    if turned:
+                        hu = ru[src, j]
+                        hv = rv[src, j]
                         z3, _ = _gaussians(_chain(hk, j), 3)
                         hu, hv = turn(hu, hv, sigma_heading * z3)
-                    w = weights[rcode[src, hops - 1, j]]
-                    ca += w * hu
-                    sa += w * hv
+                        w = weights[final[j]]
+                        ca += w * hu
+                        sa += w * hv
+                    else:  # (the same products, taken once a step)
+                        ca += wu[j]
+                        sa += wv[j]
                 d = math.sqrt(d2)
                 if d <= r_att:
-                    if noisy_pos:
-                        dx = mdx[e]
-                        dy = mdy[e]
-                    else:  # (in range: the minimum image is the pass's own difference)
-                        q = mq[e]
-                        dx = minimum_image(xi - bx[q], box)
-                        dy = minimum_image(yi - by[q], box)
                     f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
-                    fx += f * dx
-                    fy += f * dy
-            for rnd in range(1, hops):
-                rcode[dst, rnd, i] = 1 if led else min(far, best_code[rnd] + 1)
+                    q = mt[e]
+                    if exact:
+                        fx += f * (xi - cbx[q])
+                        fy += f * (yi - cby[q])
+                    else:
+                        fx += f * mdx[q]
+                        fy += f * mdy[q]
             out[SA, p] = sa
             out[CA, p] = ca
             out[FX, p] = fx
@@ -373,20 +369,14 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
             j = mj[e]
             hu = ru[src, j]
             hv = rv[src, j]
-            if sigma_heading > 0.0:
+            if turned:
                 z3, _ = _gaussians(_chain(hk, j), 3)
                 hu, hv = turn(hu, hv, sigma_heading * z3)
-            if noisy_pos:
-                dx = mdx[e]
-                dy = mdy[e]
-            else:
-                q = mq[e]
-                dx = minimum_image(xi - bx[q], box)
-                dy = minimum_image(yi - by[q], box)
+            q = mt[e]
             w = total + t
             nj[w] = j
-            ndx[w] = dx
-            ndy[w] = dy
+            ndx[w] = xi - cbx[q] if exact else mdx[q]
+            ndy[w] = yi - cby[q] if exact else mdy[q]
             nd2[w] = md2[e]
             nu[w] = hu
             nv[w] = hv
@@ -405,9 +395,110 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                 if nd2[e] <= r2:
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
-    work = (order, where, cstart, cell, bx, by, cbx, cby, cq, cand, mq, mj,
-            mdx, mdy, md2, rank, lossu, lo, hi, shx, shy)  # fmt: skip
+    work = (order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj,
+            mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv)  # fmt: skip
     return (off, nj, ndx, ndy, nd2, nu, nv), work, delivered, lost, n_alpha
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _in_range(xi, yi, i, nb, brute, noisy_pos, cbx, cby, cq, cand, order, bx, by, box,
+              loose2, lim2, win2, hk, sigma_pos, slack, mt, mj, md2, mdx, mdy):  # fmt: skip
+    """Receiver ``i``'s messages in range (:func:`radio_receive`), in candidate order, when
+    the candidates are not all at their own positions: brute force (every sender), a block
+    across a periodic edge, or sensing noise.
+
+    Message ``e`` gets its label ``mj[e]``, squared distance ``md2[e]`` and
+    differences ``mdx[e], mdy[e]`` (receiver minus sender, the minimum image;
+    with sensing noise from the received position), and ``mt[e] = e``;
+    returns how many. The candidates within a hair more than the window (by
+    the block's shifted images ``cbx, cby``; ``cq``: their places among the
+    senders ``bx, by, order``) go through the exact test by the minimum image.
+    """
+    c = 0
+    m = 0
+    if brute:
+        for t in range(nb):
+            cand[t] = t
+        m = nb
+    else:
+        for t in range(nb):
+            ex = xi - cbx[t]
+            ey = yi - cby[t]
+            cand[m] = cq[t]
+            m += 1 if ex * ex + ey * ey <= loose2 else 0
+    if not noisy_pos:
+        for t in range(m):
+            q = cand[t]
+            dx = minimum_image(xi - bx[q], box)
+            dy = minimum_image(yi - by[q], box)
+            d2 = dx * dx + dy * dy
+            j = order[q]
+            mt[c] = c
+            mj[c] = j
+            md2[c] = d2
+            mdx[c] = dx
+            mdy[c] = dy
+            c += 1 if (d2 > 0.0) & (d2 <= lim2) & (j != i) else 0
+        return c
+    for t in range(m):
+        q = cand[t]
+        xj = bx[q]
+        yj = by[q]
+        dx = minimum_image(xi - xj, box)
+        dy = minimum_image(yi - yj, box)
+        d2 = dx * dx + dy * dy
+        j = order[q]
+        if d2 > win2 or j == i:
+            continue  # (no noise can bring it within reach)
+        hs = _chain(hk, j)
+        u1 = 1.0 - _uniform(_chain(hs, 1))  # (_gaussians(hs, 1), in two halves)
+        rho = math.sqrt(-2.0 * math.log(u1))
+        if math.sqrt(d2) - sigma_pos * rho * (1.0 + 1e-9) > slack:
+            continue  # out of range whatever the angle: neither delivered nor lost
+        u2 = _uniform(_chain(hs, 2))
+        xj = xj + sigma_pos * (rho * math.cos(_TWO_PI * u2))
+        yj = yj + sigma_pos * (rho * math.sin(_TWO_PI * u2))
+        dx = minimum_image(xi - xj, box)
+        dy = minimum_image(yi - yj, box)
+        d2 = dx * dx + dy * dy
+        if not (d2 > 0.0 and d2 <= lim2):
+            continue  # out of range: neither delivered nor lost
+        mt[c] = c
+        mj[c] = j
+        md2[c] = d2
+        mdx[c] = dx
+        mdy[c] = dy
+        c += 1
+    return c
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _keep_arrived(hk, lose, c, mt, mj, md2):
+    """Drop the lost of messages ``0 .. c - 1``, keeping their order; returns how many arrived.
+
+    A message is lost when its loss draw (:func:`link_uniform`'s stream 0 of
+    its sender ``mj``, from the receiver's hash ``hk``) is below p_loss: when
+    its top 53 bits are below ``lose`` (the ceiling of p_loss 2^53).
+    """
+    kept = 0
+    for e in range(c):
+        mt[kept] = mt[e]
+        mj[kept] = mj[e]
+        md2[kept] = md2[e]
+        kept += 1 if _chain(_chain(hk, mj[e]), 0) >> _S11 >= lose else 0
+    return kept
+
+
+@njit(cache=True, nogil=True)
+def _loss_bound(p_loss):
+    """The integer form of the loss test: ``_uniform(h) < p_loss`` exactly when
+    ``h >> 11 < _loss_bound(p_loss)`` (``0 <= p_loss <= 1``).
+
+    The draw is ``m 2^-53`` with the integer ``m = h >> 11 < 2^53``, and
+    ``p_loss 2^53`` is exact (a power-of-two scaling), so ``m 2^-53 < p_loss``
+    exactly when ``m < p_loss 2^53``: when ``m`` is below that number's ceiling.
+    """
+    return np.uint64(math.ceil(math.ldexp(min(max(p_loss, 0.0), 1.0), 53)))
 
 
 @njit(cache=True, nogil=True)
@@ -427,15 +518,16 @@ def _range_limit(reach):
 @njit(cache=True, nogil=True)
 def radio_work(n):
     """The scratch space of :func:`radio_receive` for ``n`` drones."""
-    return (np.empty(n, np.int64), np.empty(n, np.int64), np.empty(2, np.int64),
+    return (np.empty(n, np.int64), np.empty(2, np.int64),
             np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
             np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64),
             np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n),
-            np.empty(n, np.int64), np.empty(n), np.empty(9, np.int64),
-            np.empty(9, np.int64), np.empty(9), np.empty(9))  # fmt: skip
+            np.empty(n, np.int64), np.empty(9, np.int64),
+            np.empty(9, np.int64), np.empty(9), np.empty(9), np.empty(n, np.int64),
+            np.empty(n), np.empty(n))  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _nearest(mj, md2, c, keep, rank):
     """The ``keep`` smallest of messages ``0 .. c - 1`` by ``(md2, mj)``, in that order.
 
@@ -526,3 +618,99 @@ def radio_sums(csr, alpha, gone, code, weights, ra2, forces, out):
         out[CA, p] = ca
         out[FX, p] = fx
         out[FY, p] = fy
+
+
+@njit(cache=True, nogil=True)
+def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
+    """The pair statistics of a flight with radio (physical: true positions of step k).
+
+    Rows ``CLOSE, ZERO, MIND2`` of ``out`` and the returned ``best2``, exactly
+    those of :func:`~flocknav.kernels.flocking.all_sums` with ``stats_only``
+    (same candidates, same images, same arithmetic; counts and minima do not
+    depend on the order). The band holds positions alone, and the counting
+    loop (:func:`_count_close`) vectorises: its sums are of 0 and 1, exact in
+    any order. ``band``: ``(bx, by, col)`` scratch space (grown as needed);
+    returns ``(best2, band)``.
+    """
+    if brute:  # (a periodic box too small for cells: every drone at its minimum image)
+        none = np.empty(0)
+        return all_sums(s, none, none, box, grid, start, brute, 0.0, (0.0, 0.0, 0.0, 0.0),
+                        reach2, s2, best2, out, True), band  # fmt: skip
+    n = s.shape[1]
+    x = s[X]
+    y = s[Y]
+    mx, my = grid[0], grid[1]
+    bx, by, col = band
+    if bx.shape[0] < 2 * n + 2 * PAD:  # (as all_sums': 3 rows of cells and their images)
+        bx = np.empty(2 * n + 2 * PAD)
+        by = np.empty(2 * n + 2 * PAD)
+    if col.shape[0] < mx + 3:
+        col = np.empty(mx + 3, np.int64)
+    rows = np.empty(3, np.int64)
+    shift = np.empty(3)
+    for cy in range(my):
+        if start[cy * mx] == start[(cy + 1) * mx]:
+            continue
+        # The band of rows cy - 1 .. cy + 1 by column (stages.fill_band's, positions only).
+        nrow = 0
+        for dcy in range(-1, 2):
+            ry, oy = wrap_cell(cy + dcy, my, box)
+            if ry < 0:
+                continue
+            rows[nrow] = ry * mx
+            shift[nrow] = oy
+            nrow += 1
+        nb = 0
+        for e in range(mx + 2):
+            col[e] = nb
+            cx, ox = wrap_cell(e - 1, mx, box)
+            if cx < 0:
+                continue
+            for r in range(nrow):
+                c = rows[r] + cx
+                oy = shift[r]
+                for q in range(start[c], start[c + 1]):
+                    bx[nb] = x[q] + ox
+                    by[nb] = y[q] + oy
+                    nb += 1
+        col[mx + 2] = nb
+        for t in range(nb, nb + PAD):
+            bx[t] = np.inf
+            by[t] = np.inf
+        for cx in range(mx):
+            t0 = col[cx]
+            t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach
+            for p in range(start[cy * mx + cx], start[cy * mx + cx + 1]):
+                closer = _count_close(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
+                out[MIND2, p] = (
+                    _closest(bx, by, t0, t8, x[p], y[p], reach2) if closer > 0.0 else np.inf
+                )
+                best2 = min(best2, out[MIND2, p])
+    return best2, (bx, by, col)
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
+def _count_close(bx, by, t0, t8, xi, yi, reach2, s2, best2, out, p):
+    """Rows ``CLOSE, ZERO`` of drone ``p`` over candidates ``t0:t8``; returns how many are
+    closer than ``best2`` within reach (flocking._pair_stats, vectorised: sums of 0 and 1)."""
+    close = 0.0
+    zero = 0.0
+    closer = 0.0
+    u0 = np.uint64(t0)
+    for k in range(t8 - t0):
+        t = u0 + np.uint64(k)
+        dx = xi - bx[t]
+        dy = yi - by[t]
+        d2 = dx * dx + dy * dy
+        close += 1.0 if d2 < s2 else 0.0
+        zero += 1.0 if d2 == 0.0 else 0.0
+        closer += 1.0 if (d2 > 0.0) & (d2 <= reach2) & (d2 < best2) else 0.0
+    out[CLOSE, p] = close
+    out[ZERO, p] = zero
+    return closer
+
+
+@njit(cache=True, nogil=True)
+def stats_band(n):
+    """The scratch space of :func:`pair_stats` for ``n`` drones."""
+    return np.empty(2 * n + 2 * PAD), np.empty(2 * n + 2 * PAD), np.empty(4, np.int64)
