@@ -188,6 +188,58 @@ def test_pairs_at_the_exact_bounds_of_the_ranges(box):
     assert best2 == 1.0
 
 
+@pytest.mark.parametrize("weighted", [False, True])
+@pytest.mark.parametrize("n, box", [(300, 8.5), (200, 0.0), (60, 3.2), (500, 4.0)])
+def test_band_is_the_three_rows_by_column_bit_for_bit(n, box, weighted):
+    """:func:`stages.fill_band` against the band built in plain numpy, every row of cells.
+
+    For each column (and the periodic images of the last and first columns,
+    before and after), the drones of rows cy - 1, cy, cy + 1 in that order,
+    shifted next to row cy; then ``PAD`` far-away weightless entries.
+    """
+    rng = np.random.default_rng(n)
+    side = box if box > 0 else 6.0
+    x = rng.uniform(0.0, np.nextafter(side, 0.0), n)
+    y = rng.uniform(0.0, np.nextafter(side, 0.0), n)
+    x[:40:4], y[:40:4] = x[1], y[1]  # a crowded cell (more than 8 drones)
+    s, _, grid, start, brute = sorted_state(x, y, rng.uniform(-math.pi, math.pi, n), box, 1.0)
+    assert not brute
+    mx, my = grid[0], grid[1]
+    wu, wv, w = rng.normal(size=n), rng.normal(size=n), rng.uniform(0.5, 2.0, n)
+    size = 2 * n + 2 * stages.PAD
+    for cy in range(my):
+        band = tuple(np.full(size, np.nan) for _ in range(5))
+        col = np.full(mx + 3, -1, np.int64)
+        stages.fill_band((s[X], s[Y], wu, wv, w if weighted else np.empty(0)), band, cy, grid,
+                         box, start, col)  # fmt: skip
+        want = [[] for _ in range(5)]
+        want_col = []
+        for e in range(mx + 2):
+            want_col.append(sum(len(a) for a in want[0]))
+            cx, ox = e - 1, 0.0
+            if cx < 0 or cx >= mx:
+                if not box:
+                    continue
+                cx, ox = (mx - 1, -box) if cx < 0 else (0, box)
+            for ry in (cy - 1, cy, cy + 1):
+                if not box and not 0 <= ry < my:
+                    continue
+                oy = -box if ry < 0 else (box if ry >= my else 0.0)
+                c = (ry % my) * mx + cx
+                q = slice(start[c], start[c + 1])
+                for row, v in enumerate((s[X][q] + ox, s[Y][q] + oy, wu[q], wv[q], w[q])):
+                    want[row].append(v)
+        nb = sum(len(a) for a in want[0])
+        assert list(col[: mx + 2]) == want_col and col[mx + 2] == nb
+        pads = (np.inf, np.inf, 0.0, 0.0, 0.0)
+        for row in range(5 if weighted else 4):
+            got = band[row][: nb + stages.PAD]
+            expect = np.concatenate([*want[row], np.full(stages.PAD, pads[row])])
+            assert np.array_equal(got, expect), (cy, row)
+        if not weighted:
+            assert np.isnan(band[4]).all()  # (no weights: bw untouched)
+
+
 # --- Followers' velocities ---------------------------------------------------------------
 
 LO, HI = 2.0**-960, 2.0**960  # where a length is sqrt(a^2 + b^2), not hypot
@@ -292,3 +344,69 @@ def test_length_is_hypot_to_a_rounding_and_hypot_itself_out_of_range():
     assert engine._length(3.0, 4.0) == 5.0
     assert engine._length(0.0, 0.0) == 0.0
     assert engine._length(1e-200, 1e-200) == math.hypot(1e-200, 1e-200)
+
+
+@pytest.mark.parametrize("box", [0.0, 5.0])
+def test_move_followers_moves_exactly_the_plain_followers(box):
+    """:func:`engine.move_followers` against stage 9 written out for each drone.
+
+    A drone is moved (by its velocity, to its new heading, its angle NaN,
+    ``EXACT`` set to ``MOVED``) exactly when it is no alpha drone, detects
+    nothing, has ``EXACT`` set and its move ends in ``[0, box)`` on both axes
+    (anywhere in the open plane); every other drone, and every other column
+    outside ``p0:p1``, is left bit for bit as it was.
+    """
+    rng = np.random.default_rng(3)
+    n, p0, p1 = 300, 40, 270
+    side = box if box > 0 else 5.0
+    s = np.empty((NROW, n))
+    s[X] = rng.uniform(0.0, np.nextafter(side, 0.0), n)
+    s[Y] = rng.uniform(0.0, np.nextafter(side, 0.0), n)
+    s[U], s[V], s[TH] = rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
+    s[X, p0 : p0 + 20 : 4] = side - 1e-17  # at the far edge: a move there may leave the box
+    s[Y, p0 + 1 : p0 + 21 : 4] = 0.0
+    alpha = rng.random(n) < 0.1
+    detects = rng.random(n) < 0.1
+    follow = np.empty((engine.NFOLLOW, p1 - p0))
+    follow[engine.A], follow[engine.B] = rng.normal(size=(2, p1 - p0))
+    follow[engine.VX], follow[engine.VY] = rng.uniform(-0.1, 0.1, (2, p1 - p0))
+    follow[engine.EXACT] = (rng.random(p1 - p0) < 0.9).astype(float)
+    want_s, want_f = s.copy(), follow.copy()
+    for p in range(p0, p1):
+        k = p - p0
+        xn = float(s[X, p]) + float(follow[engine.VX, k])
+        yn = float(s[Y, p]) + float(follow[engine.VY, k])
+        inside = box == 0.0 or (0.0 <= xn < box and 0.0 <= yn < box)
+        if follow[engine.EXACT, k] != 0.0 and not alpha[p] and not detects[p] and inside:
+            want_s[:, p] = (xn, yn, follow[engine.A, k], follow[engine.B, k], math.nan)
+            want_f[engine.EXACT, k] = engine.MOVED
+    engine.move_followers(s, alpha, detects, box, follow, p0, p1)
+    assert np.array_equal(s, want_s, equal_nan=True)
+    assert np.array_equal(follow, want_f)
+    moved = want_f[engine.EXACT] == engine.MOVED
+    assert 0 < moved.sum() < p1 - p0  # both kinds were there
+    if box:  # some plain followers were left to the loop: their moves leave the box
+        plain = (follow[engine.EXACT] == 1.0) & ~alpha[p0:p1] & ~detects[p0:p1]
+        assert plain.any()
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_layer_and_pair_counts_are_plain_counts(masked):
+    """``_layer_counts`` (four tallies side by side) and ``_pair_counts`` (a reassociated sum of
+    whole numbers) against plain numpy counts; failed drones are in neither."""
+    rng = np.random.default_rng(5)
+    n, hops = 1001, 3
+    layer = rng.integers(1, hops + 2, n)
+    gone = rng.random(n) < 0.2 if masked else np.zeros(0, bool)
+    live = ~gone if masked else np.ones(n, bool)
+    row = np.full(hops + 1, 7, np.int64)  # added to
+    engine._layer_counts(layer, gone, masked, np.full((4, hops + 1), -3, np.int64), row)
+    assert list(row) == list(7 + np.bincount(layer[live] - 1, minlength=hops + 1))
+    sums = np.zeros((flocking.NSUM, n))
+    sums[flocking.CLOSE] = rng.integers(1, 40, n)
+    sums[flocking.ZERO] = 1.0
+    close, count, same = engine._pair_counts(sums, gone, masked)
+    assert close == sums[flocking.CLOSE][live].sum() and count == live.sum() and not same
+    at = np.flatnonzero(~live)[0] if masked else 0
+    sums[flocking.ZERO, at] = 2.0
+    assert engine._pair_counts(sums, gone, masked)[2] == (not masked)

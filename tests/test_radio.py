@@ -576,7 +576,7 @@ def test_pair_stats_are_the_flight_pass_statistics(seed, n, box):
     want2 = flocking.all_sums(s, none, none, box, grid, start, brute, 0.0, (0.0, 0.0, 0.0, 0.0),
                               reach**2, safety**2, math.inf, want, True)  # fmt: skip
     assert best2 == want2
-    rows = [flocking.CLOSE, flocking.ZERO, flocking.MIND2]
+    rows = [flocking.CLOSE, flocking.ZERO]
     assert np.array_equal(got[rows], want[rows])
     close, zero, near2 = _stats_oracle(s[0], s[1], box, reach**2, safety**2)
     assert np.array_equal(got[flocking.CLOSE], close)
@@ -586,5 +586,4 @@ def test_pair_stats_are_the_flight_pass_statistics(seed, n, box):
     # A flight's best so far below every pair: no closest search, best2 unchanged.
     again = np.full_like(got, np.nan)
     assert kradio.pair_stats(*args, 0.0, again, band)[0] == 0.0
-    assert np.array_equal(again[rows[:2]], got[rows[:2]])
-    assert np.isinf(again[flocking.MIND2]).all()
+    assert np.array_equal(again[rows], got[rows])

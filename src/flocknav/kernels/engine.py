@@ -24,7 +24,9 @@ one state, kept sorted by cell (rows ``X, Y, U, V, TH`` of
    ``FLOCKING`` (eq. 16-19: alignment, repulsion, attraction, capped at
    v_max; the followers' all at once in :func:`follower_velocities`, a
    loop that vectorises);
-9. **move**: eq. 2-3, the periodic wrap, and obstacle crossings counted.
+9. **move**: eq. 2-3, the periodic wrap, and obstacle crossings counted (a
+   plain flight's followers that stay inside the box in one loop that
+   vectorises, :func:`move_followers`).
 
 Stages a configuration does not use cost nothing: no obstacles, no path, no
 series (zero-length arrays switch an output off).
@@ -138,6 +140,7 @@ SEQUENTIAL = 1
 # velocity, and whether they are its own (else the velocity stage's code).
 A, B, VX, VY, EXACT = 0, 1, 2, 3, 4
 NFOLLOW = 5
+MOVED = 2.0  # EXACT of a follower that move_followers moved
 CHUNK = 512  # drones a call (its rows stay in cache until the velocity stage reads them)
 
 
@@ -333,6 +336,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     dem = np.zeros(n)
     layer = np.empty(n, np.int64)
     queue = np.empty(n, np.int64)  # the hop search's
+    tally = np.zeros((4, hops + 1), np.int64)  # the layer counts' (_layer_counts)
     wu = np.zeros(n)
     wv = np.zeros(n)
     nu = np.empty(n)
@@ -519,9 +523,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
         elif record_phi:  # the polarisation alone (steady-state runs)
             phi_out[k] = heading_sum(st)[2] / n
         if counts.shape[0] > 0:
-            for p in range(n):
-                if not (masked and gone[p]):  # failed drones are in no layer
-                    counts[k, layer[p] - 1] += 1
+            _layer_counts(layer, gone, masked, tally, counts[k])
         if waypoint.shape[0] > 0:
             cxs = 0.0
             cys = 0.0
@@ -564,12 +566,10 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                     st, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2,
                     math.inf if record_sep else best2, sums, radio,
                 )  # fmt: skip
-            for p in range(n):
-                if masked and gone[p]:
-                    continue
-                close_pairs += 0.5 * (sums[CLOSE, p] - self_close)  # each pair seen from both ends
-                if sums[ZERO, p] > 1.0:  # another drone at the same point
-                    step2 = 0.0
+            close, live, same = _pair_counts(sums, gone, masked)
+            close_pairs += 0.5 * (close - live * self_close)  # each pair seen from both ends
+            if same:  # another drone at the same point
+                step2 = 0.0
             best2 = min(best2, step2)
             if radio and src == dst:  # alignment and forces from the kept messages
                 radio_sums(csr, alpha, gone, ring[5][src, hops - 1], weights, ra2, forces, sums)
@@ -665,6 +665,9 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                 continue
         cap = min(speed, v_max)
         c0 = 0  # the first drone of the chunk in follow
+        # A follower's move needs nothing of stage 9 but the wrap (no dynamics,
+        # no obstacle, no failed drone): move_followers then does it.
+        plain_move = flocking and not limited and m_obs == 0 and not masked
         for p in range(n):
             if flocking and p % CHUNK == 0:  # the followers of the next chunk, all at once
                 c0 = p
@@ -677,6 +680,10 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
                         turns[2, q] = math.sin(turns[0, q])
                 follower_velocities(sums, u, v, turns, c_align * speed, scale_back, v_max,
                                     follow, p, p1)  # fmt: skip
+                if plain_move:
+                    move_followers(st, alpha, detects, box, follow, p, p1)
+            if plain_move and follow[EXACT, p - c0] == MOVED:  # (moved by move_followers)
+                continue
             if masked and gone[p]:  # a failed drone neither moves nor turns
                 continue
             # (a flight's draws[ids[p]], or 0.0 without noise, gathered with its chunk)
@@ -781,6 +788,42 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
     return k, k_con
 
 
+@njit(cache=True, nogil=True)
+def _layer_counts(layer, gone, masked, tally, row):
+    """Add the drones of each layer code (1 ... H + 1) to ``row`` (failed drones: in none).
+
+    Four tallies side by side (by position mod 4): an increment of one count
+    then does not wait on the previous one (~5 cycles a drone otherwise, when
+    most drones are in the same layer).
+    """
+    tally[:, :] = 0
+    for p in range(layer.shape[0]):
+        if not (masked and gone[p]):
+            tally[p & 3, layer[p] - 1] += 1
+    for c in range(row.shape[0]):
+        row[c] += tally[0, c] + tally[1, c] + tally[2, c] + tally[3, c]
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _pair_counts(sums, gone, masked):
+    """The pair statistics of a step: ``(close, live, same)``.
+
+    close: the sum of row ``CLOSE`` over the live drones, live: their number,
+    same: whether one has another drone at its point (row ``ZERO`` > 1). The
+    rows hold whole numbers, so every order of summation gives the same
+    (exact) sum, and it may be vectorised (``reassoc``).
+    """
+    close = 0.0
+    live = 0.0
+    same = 0.0
+    for p in range(sums.shape[1]):
+        on = not (masked and gone[p])
+        close += sums[CLOSE, p] if on else 0.0
+        live += 1.0 if on else 0.0
+        same += 1.0 if on and sums[ZERO, p] > 1.0 else 0.0
+    return close, live, same > 0.0
+
+
 # A length sqrt(a^2 + b^2) is taken as such where the sum of squares is a
 # normal float well inside the range (then within a rounding of hypot's, and
 # several times faster); otherwise by hypot (tiny or huge squares would
@@ -846,6 +889,36 @@ def follower_velocities(sums, u, v, turns, c_speed, scale_back, v_max, out, p0, 
         out[VX, k] = vx * scale if capped else vx
         out[VY, k] = vy * scale if capped else vy
         out[EXACT, k] = 1.0 if exact else 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def move_followers(s, alpha, detects, box, follow, p0, p1):
+    """Stage 9 for the followers of ``p0:p1`` that :func:`follower_velocities` did, in one loop.
+
+    A drone that is no alpha drone, detects no obstacle, has ``EXACT`` set,
+    and whose move ends inside the box (``[0, box)`` on both axes; anywhere in
+    the open plane) moves by its velocity (``follow`` rows ``VX, VY``) and
+    takes its new unit heading (rows ``A, B``; its angle NaN: taken when
+    needed), exactly as the engine's move would (the wrap leaves such a
+    position as it is); its ``EXACT`` becomes ``MOVED``, and the engine's
+    loop skips it. The others are left to that loop, untouched. Only for a
+    flight without dynamics, obstacles or failed drones. Without branches
+    (selects) the loop vectorises.
+    """
+    lo = 0.0 if box > 0.0 else -math.inf
+    hi = box if box > 0.0 else math.inf
+    for p in range(p0, p1):
+        k = p - p0
+        xn = s[X, p] + follow[VX, k]
+        yn = s[Y, p] + follow[VY, k]
+        done = ((follow[EXACT, k] != 0.0) & (not alpha[p]) & (not detects[p]) & (xn >= lo)
+                & (xn < hi) & (yn >= lo) & (yn < hi))  # fmt: skip
+        s[X, p] = xn if done else s[X, p]
+        s[Y, p] = yn if done else s[Y, p]
+        s[U, p] = follow[A, k] if done else s[U, p]
+        s[V, p] = follow[B, k] if done else s[V, p]
+        s[TH, p] = math.nan if done else s[TH, p]
+        follow[EXACT, k] = MOVED if done else follow[EXACT, k]
 
 
 @njit(cache=True, nogil=True)

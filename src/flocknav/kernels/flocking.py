@@ -49,11 +49,11 @@ def cross_track(px, py, wp, closed, heading, x0, y0):
 
 # Per-drone sums of a step, one row each: alignment (sin, cos), the weighted
 # repulsion + attraction (x, y: c_rep rep + c_att att of eq. 16, scaled by a
-# power of two), drones
-# closer than `safety` and at distance 0 (both counting the drone itself),
-# and the smallest squared distance within reach.
-SA, CA, FX, FY, CLOSE, ZERO, MIND2 = 0, 1, 2, 3, 4, 5, 6
-NSUM = 7
+# power of two), and drones closer than `safety` and at distance 0 (both
+# counting the drone itself). (The closest pair within reach is all_sums'
+# return value alone: no row is written for it.)
+SA, CA, FX, FY, CLOSE, ZERO = 0, 1, 2, 3, 4, 5
+NSUM = 6
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
@@ -193,8 +193,8 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
             else:
                 closer = _flight_sums(bx, by, wu, wv, 0, n, x[p], y[p], ra2, forces, reach2, s2,
                                       best2, out, p)  # fmt: skip
-            out[MIND2, p] = _closest(bx, by, 0, n, x[p], y[p], reach2) if closer > 0.0 else np.inf
-            best2 = min(best2, out[MIND2, p])
+            if closer > 0.0:
+                best2 = min(best2, _closest(bx, by, 0, n, x[p], y[p], reach2))
         return best2
     mx, my = grid[0], grid[1]
     size = 2 * n + 2 * PAD
@@ -217,10 +217,8 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
                 else:
                     closer = _flight_sums(bx, by, bu, bv, t0, t8, x[p], y[p], ra2, forces,
                                           reach2, s2, best2, out, p)  # fmt: skip
-                out[MIND2, p] = (
-                    _closest(bx, by, t0, t8, x[p], y[p], reach2) if closer > 0.0 else np.inf
-                )
-                best2 = min(best2, out[MIND2, p])
+                if closer > 0.0:
+                    best2 = min(best2, _closest(bx, by, t0, t8, x[p], y[p], reach2))
     return best2
 
 

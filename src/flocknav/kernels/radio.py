@@ -27,7 +27,6 @@ from flocknav.kernels.flocking import (
     CLOSE,
     FX,
     FY,
-    MIND2,
     SA,
     ZERO,
     _closest,
@@ -624,7 +623,7 @@ def radio_sums(csr, alpha, gone, code, weights, ra2, forces, out):
 def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
     """The pair statistics of a flight with radio (physical: true positions of step k).
 
-    Rows ``CLOSE, ZERO, MIND2`` of ``out`` and the returned ``best2``, exactly
+    Rows ``CLOSE, ZERO`` of ``out`` and the returned ``best2``, exactly
     those of :func:`~flocknav.kernels.flocking.all_sums` with ``stats_only``
     (same candidates, same images, same arithmetic; counts and minima do not
     depend on the order). The band holds positions alone, and the counting
@@ -682,10 +681,8 @@ def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
             t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach
             for p in range(start[cy * mx + cx], start[cy * mx + cx + 1]):
                 closer = _count_close(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
-                out[MIND2, p] = (
-                    _closest(bx, by, t0, t8, x[p], y[p], reach2) if closer > 0.0 else np.inf
-                )
-                best2 = min(best2, out[MIND2, p])
+                if closer > 0.0:
+                    best2 = min(best2, _closest(bx, by, t0, t8, x[p], y[p], reach2))
     return best2, (bx, by, col)
 
 

@@ -202,7 +202,11 @@ def fill_band(src, band, cy, grid, box, start, col):
         rows[nrow] = ry * mx
         shift[nrow] = oy
         nrow += 1
-    nb = 0
+    # (Unsigned indices, and a while loop: numba then neither checks for
+    # negative indices nor LLVM vectorises a copy of ~4 entries behind run-time
+    # alias checks; ~25 % faster.)
+    one = np.uint64(1)
+    nb = np.uint64(0)
     for e in range(mx + 2):  # e - 1 is the column; e = 0 and mx + 1 are the images
         col[e] = nb
         cx, ox = wrap_cell(e - 1, mx, box)
@@ -211,17 +215,22 @@ def fill_band(src, band, cy, grid, box, start, col):
         for k in range(nrow):
             c = rows[k] + cx
             oy = shift[k]
+            q0 = np.uint64(start[c])
+            m = np.uint64(start[c + 1]) - q0
             if weighted:
-                for q in range(start[c], start[c + 1]):
-                    bw[nb + q - start[c]] = w[q]
-            for q in range(start[c], start[c + 1]):
-                bx[nb] = x[q] + ox
-                by[nb] = y[q] + oy
-                bu[nb] = wu[q]
-                bv[nb] = wv[q]
-                nb += 1
-    col[mx + 2] = nb
-    for t in range(nb, nb + PAD):
+                for j in range(m):
+                    bw[nb + j] = w[q0 + j]
+            j = np.uint64(0)
+            while j < m:
+                bx[nb + j] = x[q0 + j] + ox
+                by[nb + j] = y[q0 + j] + oy
+                bu[nb + j] = wu[q0 + j]
+                bv[nb + j] = wv[q0 + j]
+                j += one
+            nb += m
+    end = np.int64(nb)
+    col[mx + 2] = end
+    for t in range(end, end + PAD):
         bx[t] = np.inf
         by[t] = np.inf
         bu[t] = 0.0
