@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 import xarray as xr
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from typer.testing import CliRunner
@@ -277,7 +277,7 @@ def _sphere_in_2d(config: dict) -> None:
          "but config params dim is 3"),
         (_config(_sphere_in_2d), "config scenario: obstacles[0]: got a Cylinder, a 3D obstacle"),
         (_config(lambda c: c["scenario"]["obstacles"][1].update(radius=-1.0)),
-         "config scenario: obstacle.radius"),
+         "config scenario: obstacles[1].radius: got -1.0"),
         (_config(lambda c: c["scenario"]["path"].update(elevation=3.0)), "path.elevation"),
         (_set("flags", 4), "variable flags: got 4, must be 0 to 3"),
         (_set("following", 2, (0, 0)), "variable following: got 2, must be 0 or 1"),
@@ -393,41 +393,66 @@ def test_plane_polygon_known_cross_sections():
     assert plots.plane_polygon((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), *cube).shape == (0, 3)  # a corner
 
 
-# Derandomized: a random run at the end of the session found a plane whose polygon's
-# area is half the Monte Carlo estimate (0.559 against 1.14): a bug in plane_polygon
-# for some planes, not yet found (see the closing note); the fixed examples pass.
-@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+def test_plane_polygon_of_planes_tilted_by_a_hair_off_a_face():
+    """Planes tilted off a face by so little that the products of two corners' signed
+    distances underflow to 0: they cross the box all the same (the bug found by the
+    property test below: such a crossing was missed, the polygon lost a corner)."""
+    cube = (np.zeros(3), np.ones(3))
+    # z = -1.9e-240 (y - 0.5): the bottom face's half y <= 0.5 (was: nothing).
+    half = plots.plane_polygon((0.0, 0.5, 0.0), (0.0, 1.876728174823824e-240, 1.0), *cube)
+    assert half.shape == (4, 3) and _polygon_area(half) == pytest.approx(0.5)
+    assert half[:, 1].max() == pytest.approx(0.5) and np.abs(half[:, 2]).max() < 1e-200
+    # y = 1.2e-38 x - 5.6e-302 z: the whole face y = 0 but a sliver (was: half of it).
+    face = plots.plane_polygon((0.0, 0.0, 0.0), (1.2e-38, -1.0, -5.6e-302), *cube)
+    assert face.shape == (4, 3) and _polygon_area(face) == pytest.approx(1.0)
+
+
+_SAMPLES = 20_000
+
+
+# Components below 1e-300 become 0: a subnormal one loses its digits in the Monte Carlo
+# sum below (not in plane_polygon), and the plane is then a face to rounding anyway.
+_COMPONENT = st.floats(-1.0, 1.0).map(lambda c: c if abs(c) >= 1e-300 else 0.0)
+
+
+@settings(max_examples=60, deadline=None, database=None)
 @given(
-    st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(
-        lambda n: math.hypot(*n) > 0.1),
+    st.lists(_COMPONENT, min_size=3, max_size=3).filter(lambda n: math.hypot(*n) > 0.1),
     st.lists(st.floats(0.0, 1.0), min_size=3, max_size=3),
     st.lists(st.floats(0.5, 3.0), min_size=3, max_size=3),
-)  # fmt: skip
+)
+@example([0.0, 1.876728174823824e-240, 1.0], [0.0, 0.5, 0.0], [1.0, 1.0, 1.0])  # the bug
+@example([1.175494351e-38, -1.0, -5.622827969508623e-302], [0.0] * 3, [1.0] * 3)
 def test_plane_polygon_lies_on_the_plane_inside_the_box_convex_and_ordered(normal, at, size):
     lo, hi = np.zeros(3), np.array(size)
     n = np.array(normal) / np.linalg.norm(normal)
     point = np.array(at) * hi
     poly = plots.plane_polygon(point, n, lo, hi)
     assert poly.shape[0] == 0 or 3 <= poly.shape[0] <= 6
-    if poly.shape[0] == 0:
-        return
-    assert np.abs((poly - point) @ n).max() < 1e-9  # on the plane
-    assert (poly >= lo - 1e-9).all() and (poly <= hi + 1e-9).all()  # in the box
-    # Convex and in order around: every turn the same way about the normal.
-    turns = np.cross(np.roll(poly, -1, axis=0) - poly, np.roll(poly, -2, axis=0) - poly) @ n
-    big = np.abs(turns) > 1e-9
-    assert (np.sign(turns[big]) == np.sign(turns[big][0])).all()
-    # Its area is the box's cross-section: the share of random points of the plane near
-    # it (within the box) is the polygon's area over the disc's.
+    if poly.shape[0] > 0:
+        assert np.abs((poly - point) @ n).max() < 1e-9  # on the plane
+        assert (poly >= lo - 1e-9).all() and (poly <= hi + 1e-9).all()  # in the box
+        # Convex and in order around: every turn the same way about the normal.
+        turns = np.cross(np.roll(poly, -1, axis=0) - poly, np.roll(poly, -2, axis=0) - poly) @ n
+        big = np.abs(turns) > 1e-9
+        assert (np.sign(turns[big]) == np.sign(turns[big][0])).all()
+    # Its area is the box's cross-section: of random points of a square of the plane
+    # around the point (side 2|hi|, so it covers the box's cross-section), the share in
+    # the box is the polygon's area over the square's. Each point's offset from the
+    # point is added to (point - face) before the sign is taken, so a plane a hair off a
+    # face is still told apart from the face. The number in the box is binomial (n, p),
+    # p = area / square: it must lie within 5 standard deviations of n p, plus 3 points
+    # (a one-in-a-million chance to fail for a right area, for tiny p too).
     rng = np.random.default_rng(0)
     u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
     w = np.cross(n, u)
     radius = float(np.linalg.norm(hi))
-    a, b = rng.uniform(-radius, radius, (2, 20_000))
-    q = point + a[:, None] * u + b[:, None] * w
-    inside = ((q >= lo) & (q <= hi)).all(axis=1).mean() * (2 * radius) ** 2
-    assert _polygon_area(poly) == pytest.approx(inside, rel=0.1, abs=0.05 * radius**2)
+    a, b = rng.uniform(-radius, radius, (2, _SAMPLES))
+    off = a[:, None] * u + b[:, None] * w
+    hits = (((point - lo) + off >= 0.0) & ((point - hi) + off <= 0.0)).all(axis=1).sum()
+    p = min((_polygon_area(poly) if poly.shape[0] else 0.0) / (2 * radius) ** 2, 1.0)
+    assert abs(hits - _SAMPLES * p) <= 5.0 * math.sqrt(_SAMPLES * p * (1.0 - p)) + 3.0
 
 
 # ---- animations and pages -----------------------------------------------------------------
@@ -606,3 +631,44 @@ def test_the_docs_example_of_3d_flight_outputs_runs(tmp_path, monkeypatch, capsy
     for name in ("city.nc", "city.png", "city.gif", "city.html"):
         assert (tmp_path / name).stat().st_size > 20_000, name
     assert (Path(__file__).resolve().parents[1] / "docs" / "3d-flight.png").stat().st_size < 300_000
+
+
+@pytest.mark.parametrize("panel", ["arrows", "paths"])
+@pytest.mark.parametrize(
+    "span",
+    [(17.5, 55.0, 8.0), (25.0, 12.0, 3.0), (2.6, 2.6, 2.6), (1.0, 1.0, 40.0), (1e3, 1.0, 1.0)],
+)
+def test_3d_tick_labels_do_not_overlap_and_stay_in_the_frame(span, panel):
+    # The 3D animation's frames (6.5 in at 80 dpi) showed "9 8 7 ... 1" on top of each
+    # other along a short z axis and "-2.5 0.0 2.5 ... 15.0" crowding a short x axis;
+    # so did the trajectories panel of a 3D flight's figure.
+    fig = plt.figure(figsize=(6.5, 6.5), dpi=80)
+    ax = fig.add_subplot(projection="3d")
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=1.0)  # as animate does
+    lo, hi = np.zeros(3), np.array(span)
+    rng = np.random.default_rng(0)
+    if panel == "arrows":
+        plots.quiver3d(rng.uniform(lo, hi, (20, 3)), np.tile([1.0, 0.0, 0.0], (20, 1)),
+                       np.ones(20, dtype=int), limits=(lo, hi), ax=ax)  # fmt: skip
+        ax.view_init(*plots.VIEW_3D)
+    else:
+        paths = lo + (hi - lo) * np.linspace(0.0, 1.0, 30)[:, None, None] * np.ones((1, 4, 3))
+        plots.flight_trajectories3d(paths, informed=np.arange(4) == 0, limits=(lo, hi),
+                                    following=np.ones(4, dtype=bool), ax=ax)  # fmt: skip
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    frame = fig.bbox
+    seen: list[object] = []
+    for axis, (a, b) in zip((ax.xaxis, ax.yaxis, ax.zaxis), zip(lo, hi, strict=True),
+                            strict=True):  # fmt: skip
+        # (the ticks as drawn: get_majorticklabels() would move them back to 2D places)
+        labels = [t.label1 for t in axis.majorTicks
+                  if a - 1e-9 <= t.get_loc() <= b + 1e-9 and t.label1.get_text()]  # fmt: skip
+        assert len(labels) >= (1 if plots.tick_bins(span)[len(seen)] == 0 else 2)
+        seen.append(axis)
+        boxes = [t.get_window_extent(renderer) for t in labels]
+        for k, box in enumerate(boxes):
+            assert frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0
+            for other in boxes[k + 1 :]:
+                assert not box.overlaps(other), [t.get_text() for t in labels]
+    plt.close(fig)

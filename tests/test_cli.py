@@ -319,3 +319,64 @@ def test_a_scheduler_that_is_no_address_is_refused_before_any_work(tmp_path, add
             "(such as tcp://10.0.0.5:8786) or local for a LocalCluster"
         ]
     assert not (tmp_path / "out").exists()
+
+
+def test_there_is_no_progress_bar_for_one_trial(monkeypatch, capsys):
+    # One flight showed a bar stuck at 0/1 that jumped to 1/1 at the end (nothing
+    # counts the steps within one trial): now there is none; two or more get one.
+    import io
+
+    import flocknav.cli
+
+    terminal = io.StringIO()
+    terminal.isatty = lambda: True  # type: ignore[method-assign]
+    monkeypatch.setattr(sys, "stderr", terminal)
+    with flocknav.cli._progress(1, "navigate", quiet=False) as progress:
+        assert progress is None
+    assert terminal.getvalue() == ""
+    with flocknav.cli._progress(3, "navigate", quiet=False) as progress:
+        assert progress is not None
+        progress(2)
+    assert "2/3" in terminal.getvalue()
+    with flocknav.cli._progress(3, "navigate", quiet=True) as progress:
+        assert progress is None
+
+
+@pytest.mark.parametrize(
+    ("command", "module", "name"),
+    [("align", "flocknav.simulate", "run_trials"),
+     ("navigate", "flocknav.navigation", "run_flights")],
+)  # fmt: skip
+def test_plot_draws_from_the_recording_without_a_second_run(tmp_path, monkeypatch, command,
+                                                            module, name):  # fmt: skip
+    # --plot with --record-every 5 reran trial 0 recorded at every step, unsaid. It now
+    # draws from the recording (as `flocknav plot FILE.nc` does); without one it reruns
+    # trial 0 and says so.
+    import importlib
+
+    target = importlib.import_module(module)
+    real = getattr(target, name)
+    calls: list[int] = []
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(target, name, counted)
+    base = [command, "--agents", "20", "--trials", "2", "--max-steps", "40", "--workers", "1",
+            "--quiet"]  # fmt: skip
+    png, nc = tmp_path / "a.png", tmp_path / "a.nc"
+    result = invoke(*base, "--record", str(nc), "--record-every", "5", "--plot", str(png))
+    assert result.exit_code == 0, result.output
+    assert len(calls) == 1 and png.stat().st_size > 1000
+    assert f"  figure           {png}\n" in result.stdout
+    again = tmp_path / "again.png"
+    assert invoke("plot", str(nc), "-o", str(again)).exit_code == 0
+    import imageio.v3 as iio
+
+    assert (iio.imread(again) == iio.imread(png)).all()  # the same figure
+    calls.clear()
+    result = invoke(*base, "--plot", str(png))
+    assert result.exit_code == 0, result.output
+    assert len(calls) == 2
+    assert f"  figure           {png} (trial 0 rerun, recorded at every step)" in result.stdout

@@ -25,6 +25,7 @@ from flocknav.cli import app
 from flocknav.kernels.grid import grid_shape
 from flocknav.navigation import FlockingParams, Scenario, run_flights
 from flocknav.params import MAX_INT, layer_weights
+from flocknav.scenarios import Cylinder, Disc, HalfPlane, HalfSpace, Segment, Sphere, Waypoints
 from tests import oracle
 from tests.kernel_helpers import flight_steps, kernel_steps
 from tests.test_kernel import oracle_steps, position_error
@@ -674,11 +675,12 @@ def test_positions_and_scenarios_beyond_any_run_are_refused(tmp_path):
                 f"trajectory: '{tmp_path / 'wall.nc'}' is damaged: config scenario: "
                 "obstacles[0].point: got 1e+300, must be at most 1e+100 in magnitude")  # fmt: skip
     avoid, lap = avoidance_scenario(3), navigation_scenario(3)
-    with pytest.raises(ValueError, match=r"^obstacles\[1\]\.center: got 1e\+300, must be at most"):
+    # (The obstacles and the path refuse such coordinates themselves now: see below.)
+    with pytest.raises(ValueError, match=r"^obstacle\.center: got 1e\+300, must be at most"):
         replace(avoid, obstacles=(*avoid.obstacles, Sphere((1e300, 0.0, 0.0), 1.0)))
-    with pytest.raises(ValueError, match=r"^obstacles\[0\]\.point: got -1e\+101"):
+    with pytest.raises(ValueError, match=r"^obstacle\.point: got -1e\+101"):
         replace(avoid, obstacles=(HalfSpace((-1e101, 0.0, 0.0), (1.0, 0.0, 0.0)),))
-    with pytest.raises(ValueError, match=r"^path\.points: got 1e\+101, must be at most"):
+    with pytest.raises(ValueError, match=r"^path\.points\[0\]: got 1e\+101, must be at most"):
         replace(lap, path=Waypoints(((0.0, 0.0, 1e101), (1.0, 1.0, 1.0))))
     with pytest.raises(ValueError, match=r"^start_region: got 1e\+300, must be at most"):
         replace(lap, start_region=(0.0, 0.0, 0.0, 1e300, 1e300, 1e300))
@@ -864,3 +866,142 @@ def test_order_reads_a_config_with_the_keys_of_its_sweep_points(tmp_path):
     for key in KEYS["order"]:  # every key of a sweep point of kind order is a key here
         config.write_text(f"{key} = []\n")
         assert "unknown key" not in runner.invoke(app, ["order", "--config", str(config)]).stderr
+
+
+# -- Ctrl-C during the first compile ------------------------------------------------------
+
+
+def test_ctrl_c_during_the_first_compile_says_one_line_and_exits_130(tmp_path):
+    # A cold cache (its own NUMBA_CACHE_DIR): the worker threads compile for 20 s or more,
+    # and nothing interrupts a compile. The first Ctrl-C let the running trials end; the
+    # second stopped the run (its line said), but the interpreter then joined the
+    # compiling threads, and the third Ctrl-C printed a KeyboardInterrupt traceback from
+    # threading._shutdown. Now the run ends at the second: one line, exit 130.
+    import signal
+    import time
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONUNBUFFERED": "1"}
+    command = [sys.executable, "-m", "flocknav", "align", "--agents", "20", "--trials", "2",
+               "--workers", "2", "--max-steps", "50", "--quiet"]  # fmt: skip
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)  # fmt: skip
+    assert process.stderr is not None
+    notice = process.stderr.readline()
+    assert "compiling the kernels" in notice, notice
+    begin = time.monotonic()
+    for _ in range(4):  # every 1.5 s until it has ended
+        time.sleep(1.5)
+        if process.poll() is not None:
+            break
+        process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=300)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and out == ""
+    assert err.splitlines() == [
+        "flocknav align: stopped by SIGINT; nothing is kept (the trials' table and files are "
+        "written when all trials have run)"
+    ]
+    assert time.monotonic() - begin < 10.0  # not after the compile (20 s or more)
+
+
+def test_ctrl_c_outside_a_run_says_one_line_and_exits_130(monkeypatch):
+    # Before the run started (here: while the cache is looked at) a Ctrl-C left typer's
+    # silent exit 130: no word of what happened.
+    import flocknav.cli
+
+    def interrupted(*args: Any) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(flocknav.cli, "_compile_notice", interrupted)
+    result = runner.invoke(app, SMALL)
+    assert result.exit_code == 130 and result.stdout == ""
+    assert said(result) == ["flocknav align: stopped by SIGINT; nothing more is written"]
+
+
+_BEYOND = "must be at most 1e+100 in magnitude (larger values overflow the simulation)"
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: Sphere((1e300, 0.0, 0.0), 1.0), "obstacle.center: got 1e+300"),
+        (lambda: HalfSpace((0.0, -1e101, 0.0), (0.0, 0.0, 1.0)), "obstacle.point: got -1e+101"),
+        (lambda: Cylinder((0.0, 1e300), 1.0), "obstacle.center_xy: got 1e+300"),
+        (lambda: HalfPlane((1e300, 0.0), (1.0, 0.0)), "obstacle.point: got 1e+300"),
+        (lambda: Disc((0.0, 1e300), 1.0), "obstacle.center: got 1e+300"),
+        (lambda: Segment((0.0, 0.0), (1e300, 0.0)), "obstacle.b: got 1e+300"),
+        (lambda: Waypoints(((0.0, 0.0), (1e300, 1.0))), "path.points[1]: got 1e+300"),
+        (lambda: Waypoints(((0.0, 0.0, -1e300),)), "path.points[0]: got -1e+300"),
+    ],
+)  # fmt: skip
+def test_scenario_classes_refuse_coordinates_beyond_1e100(make, message):
+    # The classes took 1e300 (only a Scenario, the files and the options refused it).
+    with pytest.raises(ValueError) as caught:
+        make()
+    assert str(caught.value) == f"{message}, {_BEYOND}"
+
+
+def test_scenario_classes_take_coordinates_up_to_1e100_and_any_direction():
+    assert Sphere((1e100, -1e100, 0.0), 1.0).center == (1e100, -1e100, 0.0)
+    assert Waypoints(((0.0, 0.0), (1e100, 0.0))).points[1] == (1e100, 0.0)
+    # Normals and headings are directions: any length, stored normalised (a sum of
+    # squares of 1e200 overflowed to inf and made a zero normal).
+    assert HalfSpace((0.0,) * 3, (1e300, 1e300, 0.0)).normal == pytest.approx(
+        (0.5**0.5,) * 2 + (0.0,)
+    )
+    assert HalfPlane((0.0, 0.0), (0.0, 1e300)).normal == (0.0, 1.0)
+    assert Sphere((0.0,) * 3, 1.0, heading=(0.0, 0.0, 1e300)).heading == (0.0, 0.0, 1.0)
+
+
+def test_a_damaged_file_names_the_obstacle_by_its_index(tmp_path):
+    from flocknav.navigation import avoidance_scenario
+    from flocknav.scenarios.serialise import scenario_from_dict, scenario_to_dict
+
+    data = scenario_to_dict(avoidance_scenario(3))
+    data["obstacles"] = [*data["obstacles"], {"type": "sphere", "center": [1e300, 0, 0],
+                                              "radius": 1.0}]  # fmt: skip
+    k = len(data["obstacles"]) - 1
+    with pytest.raises(ValueError) as caught:
+        scenario_from_dict(data)
+    assert str(caught.value) == f"obstacles[{k}].center: got 1e+300, {_BEYOND}"
+
+
+@pytest.mark.parametrize(
+    ("args", "text"),
+    [(["navigate", "--a-max", "1e400"], "a_max: got '1e400'"),
+     (["navigate", "--a-max", "-1E400"], "a_max: got '-1E400'"),
+     (["align", "--noise", "1e999"], "noise: got '1e999'")],
+)  # fmt: skip
+def test_numbers_beyond_the_floats_are_not_read_as_inf(args, text):
+    # --a-max 1e400 read as inf: "no bound", unsaid. Only inf spells infinity.
+    result = runner.invoke(app, [*args, "--trials", "1", "--quiet"])
+    refused(result, f"{text}, must be a number at most 1.798e+308 in magnitude (it would read "
+                    "as inf; write inf for infinity)")  # fmt: skip
+
+
+def test_an_a_max_of_inf_is_no_bound():
+    base = ["navigate", "--agents", "10", "--trials", "1", "--max-steps", "10", "--json",
+            "--quiet", "--workers", "1"]  # fmt: skip
+    unbounded = runner.invoke(app, [*base, "--a-max", "inf"])
+    assert unbounded.exit_code == 0, unbounded.output
+    assert json.loads(unbounded.stdout)["min_distance"] == json.loads(
+        runner.invoke(app, base).stdout)["min_distance"]  # fmt: skip
+
+
+def test_config_numbers_beyond_the_floats_are_not_read_as_inf(tmp_path):
+    # a_max = 1e400 in a config (or a sweep's grid) read as inf: "no bound", unsaid.
+    config = tmp_path / "c.toml"
+    config.write_text("agents = 10\na_max = 1e400\n")
+    refused(runner.invoke(app, ["navigate", "--config", str(config), "--trials", "1"]),
+            f"config: '{config}' line 2: got 1e400, must be a number at most 1.798e+308 in "
+            "magnitude (it would read as inf; write inf for infinity)")  # fmt: skip
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('kind = "navigate"\ntrials = 1\n[grid]\na_max = [1.0, -1e400]\n')
+    refused(runner.invoke(app, ["sweep", str(sweep), "--out", str(tmp_path / "o")]),
+            f"config: '{sweep}' line 4: got -1e400, must be")  # fmt: skip
+    assert not (tmp_path / "o").exists()
+    config.write_text("agents = 10\nmax_steps = 10\na_max = inf\n")  # inf itself: no bound
+    result = runner.invoke(app, ["navigate", "--config", str(config), "--trials", "1", "--quiet"])
+    assert result.exit_code == 0, result.output
+    refused(runner.invoke(app, ["order", "--noise", "0,1e400", "--trials", "1"]),
+            "noise: got '1e400', must be a number at most 1.798e+308")  # fmt: skip

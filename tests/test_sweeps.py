@@ -640,3 +640,35 @@ def test_a_key_given_in_two_places_is_refused():
         SweepSpec("align", {"k_beta": 1.0}, grid={"k_beta": [2.0, 3.0]})
     with pytest.raises(ValueError, match=r"^grid.k_beta: is also set in points\[1\]"):
         SweepSpec("align", grid={"k_beta": [2.0]}, points=[{"k_alpha": 3.0}, {"k_beta": 4.0}])
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"grid": {"noise": [0.1, 0.3, 0.1]}},
+         "grid.noise: got 0.1 more than once in [0.1, 0.3, 0.1]; each value must be new (its "
+         "trials would run twice)"),
+        ({"grid": {"noise": [1, 1.0]}},  # the same value once a float
+         "grid.noise: got 1.0 more than once in [1, 1.0]; each value must be new (its trials "
+         "would run twice)"),
+        ({"points": [{"noise": 0.1}, {"noise": 0.2}, {"noise": 0.1}]},
+         "points[2]: got {'noise': 0.1}, as points[0]; each point must be new (its trials would "
+         "run twice)"),
+    ],
+)  # fmt: skip
+def test_a_value_or_point_given_twice_is_refused(kw, message):
+    # [grid] noise = [0.1, 0.1] ran the same trials twice, unsaid.
+    with pytest.raises(ValueError) as caught:
+        SweepSpec("align", {"agents": 20}, **kw)
+    assert str(caught.value) == message
+
+
+def test_a_sweep_file_with_a_value_twice_is_refused_before_any_work(tmp_path):
+    config = tmp_path / "dup.toml"
+    config.write_text('kind = "align"\ntrials = 1\n[fixed]\nagents = 20\n[grid]\n'
+                      "noise = [0.1, 0.1]\n")  # fmt: skip
+    result = CliRunner().invoke(app, ["sweep", str(config), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and result.stderr == (
+        "error: grid.noise: got 0.1 more than once in [0.1, 0.1]; each value must be new (its "
+        "trials would run twice)\n")  # fmt: skip
+    assert not (tmp_path / "o").exists()

@@ -184,7 +184,10 @@ def _command(command: str, body: Callable[[dict[str, Any]], None]) -> Callable[.
     """A typer callback of the command's options (from the table) that calls ``body(options)``."""
 
     def callback(**given: Any) -> None:
-        body(given)
+        try:
+            body(given)
+        except KeyboardInterrupt:  # a Ctrl-C the command does not handle itself (before
+            _stopped(command, [], "nothing more is written")  # its run, or after it)
 
     callback.__name__ = callback.__qualname__ = command
     callback.__doc__ = body.__doc__
@@ -371,9 +374,11 @@ def _write_files(
 ) -> list[str]:
     """Write the trajectory file, the figure and the page; returns lines that say so.
 
-    ``recorded`` is the run's Trajectory (None unless recorded); ``plot_run``
-    makes a trajectory of trial 0 recorded at every step, when needed. An
-    output that cannot be written is skipped with a line in ``errors``.
+    ``recorded`` is the run's Trajectory (None unless recorded); the figure is
+    drawn from it, at its ``--record-every`` (as ``flocknav plot`` draws it from
+    the file). Without one, ``plot_run`` reruns trial 0 recorded at every step,
+    and the figure's line says so. An output that cannot be written is skipped
+    with a line in ``errors``.
     """
     errors = [] if errors is None else errors
     lines = []
@@ -394,14 +399,14 @@ def _write_files(
         matplotlib.use("Agg")
         from flocknav.plots import figure
 
-        every_step = recorded is not None and recorded.steps[1:2].tolist() == [1]
-        traj = recorded if every_step else plot_run()
+        traj = recorded if recorded is not None else plot_run()
+        rerun = "" if recorded is not None else " (trial 0 rerun, recorded at every step)"
 
         def draw() -> None:
             save_figure(figure(traj, int(traj.trials[0])), plot)
 
         if _attempt("plot", plot, draw, errors):
-            lines.append(f"  figure           {plot}")
+            lines.append(f"  figure           {plot}{rerun}")
     return lines
 
 
@@ -500,7 +505,7 @@ def _align(options: dict[str, Any]) -> None:
         _check_view(page, run.max_steps // every + 1, params.agents, params.dim)
         check_trials_memory(params, replace(run, record_every=every) if recording else run,
                             batch["trials"], batch["workers"])  # fmt: skip
-        if plot is not None:  # trial 0 again, recorded at every step
+        if plot is not None and not recording:  # trial 0 again, recorded at every step
             check_trials_memory(params, replace(run, record_every=1), 1, 1)
     except ValueError as exc:
         raise _fail(str(exc)) from None
@@ -541,7 +546,9 @@ def _floats(option: str, text: str) -> list[float]:
         raise ValueError(f"{option}: got {text!r}, must be at least one number")
     try:
         return [parse_real(option, v) for v in parts]
-    except ValueError:
+    except ValueError as exc:
+        if "would read as inf" in str(exc):  # a number, too large for a float: say so
+            raise
         raise ValueError(f"{option}: got {text!r}, must be numbers separated by commas") from None
 
 
@@ -748,9 +755,11 @@ def _compile_notice(command: str, kinds: tuple[str, ...] = ()) -> None:
 def _progress(total: int, desc: str, quiet: bool) -> Iterator[Callable[..., None] | None]:
     """A tqdm bar on stderr (only on a terminal and unless quiet), as a progress callback.
 
-    The callback takes the number done and, optionally, a new total.
+    The callback takes the number done and, optionally, a new total. There is no bar
+    for a total of one (one trial, flight, chunk or frame): it could only jump from 0
+    to 1 at the end, as nothing counts the steps within one.
     """
-    if quiet or not sys.stderr.isatty():
+    if quiet or not sys.stderr.isatty() or total == 1:
         yield None
         return
     from tqdm import tqdm
@@ -798,7 +807,22 @@ def _json_number(value: Any) -> Any:
 
 
 def main() -> None:
-    app()
+    """The ``flocknav`` program. A run stopped by a signal (exit status 130 or 143) ends
+    at once, its line said: threads still at work (compiling the kernels, which no
+    signal interrupts) are not waited for, so a second Ctrl-C meets no thread join."""
+    import threading
+
+    try:
+        app()
+    except SystemExit as exc:
+        if exc.code in (130, 143) and any(
+            t.is_alive() and not t.daemon for t in threading.enumerate()
+            if t is not threading.main_thread()
+        ):  # fmt: skip
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(int(exc.code))
+        raise
 
 
 def _resolve_flight(
@@ -815,7 +839,7 @@ def _resolve_flight(
     _check_view(options.get("view"), scenario.max_steps // batch["record_every"] + 1,
                 params.agents, params.dim)  # fmt: skip
     check_flights_memory(params, scenario, batch["trials"], batch["workers"], scenario.run(every))
-    if options.get("plot") is not None:  # trial 0 again, recorded at every step
+    if options.get("plot") is not None and not recording:  # trial 0 again, every step
         check_flights_memory(params, scenario, 1, 1, scenario.run(1))
     from flocknav.scenarios.paths import ConstantHeading
 

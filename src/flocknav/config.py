@@ -7,6 +7,8 @@ values of the wrong type are errors, never ignored.
 
 from __future__ import annotations
 
+import math
+import sys
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -49,8 +51,20 @@ def read_toml(path: str | Path, option: str = "config") -> dict[str, Any]:
             f"{option}: {name} is not a UTF-8 text file (byte {exc.start} is "
             f"0x{raw[exc.start]:02x}); a config is a TOML text file"
         ) from None
+
+    def number(literal: str) -> float:  # 1e400 is refused as on the command line
+        value = float(literal)
+        if math.isinf(value) and "inf" not in literal:
+            line = text[: text.find(literal)].count("\n") + 1
+            raise ValueError(
+                f"{option}: {name} line {line}: got {literal}, must be a number at most "
+                f"{sys.float_info.max:.4g} in magnitude (it would read as inf; write inf for "
+                "infinity)"
+            )
+        return value
+
     try:
-        return tomllib.loads(text)
+        return tomllib.loads(text, parse_float=number)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{option}: {name} is not valid TOML: {exc}") from None
 

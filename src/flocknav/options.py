@@ -495,8 +495,9 @@ OPTIONS: tuple[Option, ...] = (
            "RunParams.record_every", _constant(10), role=BATCH),
     Option("record_every", int, "Snapshot period in steps for --record", FLIGHTS,
            "run_flights(record_every)", _constant(1), role=BATCH),
-    Option("plot", Path, "Draw trial 0's figure to FILE (.png, .pdf, .svg)", _ALL, "plot",
-           role=OUTPUT),
+    Option("plot", Path, "Draw trial 0's figure to FILE (.png, .pdf, .svg): from the run's "
+           "snapshots if it records any (for a file or a page), else trial 0 is rerun recorded "
+           "at every step", _ALL, "plot", role=OUTPUT),
     Option("view", Path, "Write trial 0 as a browser page to FILE.html (recorded every "
            "--record-every steps)", _ALL, "view", role=OUTPUT),
     Option("plot", Path, "Draw phi against eta with error bars, chi and G to FILE", _O, "plot",

@@ -21,6 +21,8 @@ import itertools
 import math
 import numbers
 import re
+import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -112,12 +114,25 @@ def parse_integer(name: str, text: str) -> int:
 def parse_real(name: str, text: str) -> float:
     """A number written in ASCII (``1e-3``, ``inf``, ``nan``; not ``1_000``, full-width digits).
 
+    A finite number too large for a float (``1e400``) is refused rather than read as
+    inf: infinity (``a_max``'s "no bound") is written ``inf``.
+
     >>> parse_real("noise", "1e-3"), parse_real("noise", "-inf")
     (0.001, -inf)
-    """
+    >>> parse_real("a_max", "1e400")
+    Traceback (most recent call last):
+    ...
+    ValueError: a_max: got '1e400', must be a number at most 1.798e+308 in magnitude (it would read as inf; write inf for infinity)
+    """  # noqa: E501
     if not _REAL.fullmatch(text.strip()):
         raise ValueError(f"{name}: got {text!r}, must be a number")
-    return float(text)
+    value = float(text)
+    if math.isinf(value) and "inf" not in text.lower():
+        raise ValueError(
+            f"{name}: got {text!r}, must be a number at most {sys.float_info.max:.4g} in "
+            "magnitude (it would read as inf; write inf for infinity)"
+        )
+    return value
 
 
 def parse_weights(name: str, text: str) -> tuple[float, ...]:
@@ -328,6 +343,23 @@ def check_real(
             f"{name}: got {value!r}, must be at most {limit:g} in magnitude (larger values "
             "overflow the simulation)"
         )
+
+
+def check_coordinates(name: str, coordinates: Sequence[float]) -> None:
+    """Refuse a coordinate beyond MAX_MAGNITUDE (1e100) in magnitude, in one line: the
+    distances to a point that far overflow the flight (as the options are refused).
+
+    >>> check_coordinates("obstacle.center", (0.0, 1e300))
+    Traceback (most recent call last):
+    ...
+    ValueError: obstacle.center: got 1e+300, must be at most 1e+100 in magnitude (larger values overflow the simulation)
+    """  # noqa: E501
+    for c in coordinates:
+        if abs(c) > MAX_MAGNITUDE:
+            raise ValueError(
+                f"{name}: got {c:g}, must be at most {MAX_MAGNITUDE:g} in magnitude "
+                "(larger values overflow the simulation)"
+            )
 
 
 # Interaction lengths are at least this large: the kernels compare squared

@@ -327,7 +327,8 @@ def quiver3d(
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(float(v) for v in hi - lo))
+    ax.set_box_aspect(tuple(float(v) for v in hi - lo), zoom=0.85)  # (room for labels)
+    _ticks3d(ax, lo, hi)
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     ax.set_zlabel("z")
@@ -361,6 +362,42 @@ def _obstacle3d(ax: Axes3D, o: Any, lo: np.ndarray, hi: np.ndarray) -> None:
                                                  edgecolor="dimgrey", linewidth=0.8))  # fmt: skip
 
 
+# Tick labels along the longest axis of a 3D view (fewer along shorter ones).
+TICKS_3D = 4
+
+
+def tick_bins(spans: Sequence[float]) -> list[int]:
+    """How many intervals of ticks each axis of a 3D view gets: TICKS_3D along the
+    longest, in proportion along the others; 0 (one tick, mid-axis) for an axis too
+    short on screen for two labels. (The box's aspect is true, so a short axis is short
+    on screen too, and its labels overlapped: ``9 8 7 ... 1`` along a z axis of 8
+    beside a y axis of 55.)
+
+    >>> tick_bins([17.5, 55.0, 8.0]), tick_bins([1.0, 1.0, 40.0])
+    ([1, 4, 1], [0, 0, 4])
+    """
+    big = max(float(v) for v in spans)
+    if not big > 0.0:
+        return [TICKS_3D] * len(spans)
+    return [0 if v < big / (2 * TICKS_3D) else max(1, round(TICKS_3D * float(v) / big))
+            for v in spans]  # fmt: skip
+
+
+def _ticks3d(ax: Any, lo: np.ndarray, hi: np.ndarray) -> None:
+    from matplotlib.ticker import FixedLocator, MaxNLocator
+
+    steps = [1, 2, 2.5, 5, 10]
+    for axis, a, b, bins in zip((ax.xaxis, ax.yaxis, ax.zaxis), lo, hi, tick_bins(hi - lo),
+                                strict=True):  # fmt: skip
+        if bins:
+            axis.set_major_locator(MaxNLocator(nbins=bins, steps=steps))
+            continue
+        values = MaxNLocator(nbins=2, steps=steps).tick_values(a, b)
+        inside = [v for v in values if a <= v <= b] or [(a + b) / 2]
+        axis.set_major_locator(FixedLocator([min(inside, key=lambda v: abs(v - (a + b) / 2))]))
+    ax.tick_params(labelsize="small", pad=1)
+
+
 def plane_polygon(
     point: Sequence[float], normal: Sequence[float], lo: np.ndarray, hi: np.ndarray
 ) -> np.ndarray:
@@ -379,10 +416,11 @@ def plane_polygon(
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     corners = np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)] for k in range(8)])
     d = (corners - p) @ n
+    side = np.sign(d)  # not d[a] * d[b] < 0: that product of two tiny d underflows to 0
     points = [corners[k] for k in range(8) if d[k] == 0.0]
     for a in range(8):
         for b in range(a + 1, 8):
-            if bin(a ^ b).count("1") == 1 and d[a] * d[b] < 0.0:  # an edge the plane crosses
+            if bin(a ^ b).count("1") == 1 and side[a] * side[b] < 0.0:  # an edge it crosses
                 t = d[a] / (d[a] - d[b])
                 points.append(corners[a] + t * (corners[b] - corners[a]))
     if len(points) < 3:
@@ -688,7 +726,8 @@ def _frame3d(
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(float(v) for v in hi - lo))
+    ax.set_box_aspect(tuple(float(v) for v in hi - lo), zoom=0.85)  # (room for labels)
+    _ticks3d(ax, lo, hi)
     ax.view_init(elev=view[0], azim=view[1])
     ax.set_xlabel("x")
     ax.set_ylabel("y")

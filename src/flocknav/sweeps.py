@@ -147,6 +147,7 @@ class SweepSpec:
                     f"grid.{both[0]}: is also set in {where}; give each key in one place"
                 )
         types = KEYS[self.kind]
+        given = {key: list(values) for key, values in self.grid.items()}
         object.__setattr__(self, "fixed", _canonical(self.fixed, types, "fixed"))
         object.__setattr__(self, "grid", {
             key: [_plain(f"grid.{key}", v, types[key]) for v in self.grid[key]]
@@ -155,6 +156,21 @@ class SweepSpec:
         object.__setattr__(self, "points", [
             _canonical(p, types, f"points[{k}]") for k, p in enumerate(self.points)
         ])  # fmt: skip
+        for key, values in self.grid.items():  # (compared as the values they run with)
+            first: dict[Any, int] = {}
+            for k, v in enumerate(values):
+                if first.setdefault(_same(v), k) != k:
+                    raise ValueError(
+                        f"grid.{key}: got {v!r} more than once in {given[key]!r}; each value "
+                        "must be new (its trials would run twice)"
+                    )
+        first = {}
+        for k, point in enumerate(self.points):
+            if (j := first.setdefault(_same(tuple(point.items())), k)) != k:  # (keys sorted)
+                raise ValueError(
+                    f"points[{k}]: got {dict(point)!r}, as points[{j}]; each point must be new "
+                    "(its trials would run twice)"
+                )
         for chosen in self._sample():
             build(self.kind, chosen)  # the points' parameters are valid
 
@@ -230,6 +246,15 @@ class SweepSpec:
     def chunk_jobs(self, index: int) -> range:
         """The jobs (``point * trials + trial``) of chunk ``index``."""
         return range(index * self.chunk, min((index + 1) * self.chunk, self.jobs))
+
+
+def _same(value: Any) -> Any:
+    """A key under which equal values (0.0 and -0.0, 1 and 1.0 ...) are the same."""
+    try:
+        hash(value)
+    except TypeError:
+        return repr(value)
+    return value
 
 
 def _plain(name: str, value: Any, want: type) -> Any:

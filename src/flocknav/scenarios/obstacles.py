@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from flocknav.params import check_real
+from flocknav.params import check_coordinates, check_real
 
 
 def _check_common(detection: float, heading: float | None) -> None:
@@ -38,10 +38,13 @@ def _check_common(detection: float, heading: float | None) -> None:
         check_real("obstacle.heading", heading)
 
 
-def _point(name: str, p: tuple[float, float]) -> tuple[float, float]:
+def _point(name: str, p: tuple[float, float], unit: bool = False) -> tuple[float, float]:
+    """A finite 2-vector; at most 1e100 in magnitude unless ``unit`` (a direction)."""
     q = (float(p[0]), float(p[1]))
     if not all(math.isfinite(c) for c in q):
         raise ValueError(f"{name}: got {p}, coordinates must be finite")
+    if not unit:
+        check_coordinates(name, q)
     return q
 
 
@@ -61,7 +64,7 @@ class HalfPlane:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", _point("obstacle.point", self.point))
-        nx, ny = _point("obstacle.normal", self.normal)
+        nx, ny = _point("obstacle.normal", self.normal, unit=True)
         norm = math.hypot(nx, ny)
         if norm == 0.0:
             raise ValueError(f"obstacle.normal: got {self.normal}, must be a non-zero vector")
@@ -142,7 +145,8 @@ class Segment:
 
 
 def _vector3(name: str, v: tuple[float, ...], unit: bool) -> tuple[float, float, float]:
-    """A finite 3-vector (normalised when ``unit``: then it must not be zero)."""
+    """A finite 3-vector: normalised when ``unit`` (then it must not be zero), else at
+    most 1e100 in magnitude."""
     try:
         q = tuple(float(c) for c in v)
     except (TypeError, ValueError):
@@ -152,10 +156,12 @@ def _vector3(name: str, v: tuple[float, ...], unit: bool) -> tuple[float, float,
     if not all(math.isfinite(c) for c in q):
         raise ValueError(f"{name}: got {v}, coordinates must be finite")
     if unit:
-        norm = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2)
+        norm = math.hypot(*q)  # (the sum of squares overflowed for (1e200, 1e200, 0))
         if not norm > 0.0:
             raise ValueError(f"{name}: got {v}, must be a non-zero vector")
         q = (q[0] / norm, q[1] / norm, q[2] / norm)
+    else:
+        check_coordinates(name, q)
     return q[0], q[1], q[2]
 
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from flocknav.params import check_real
+from flocknav.params import check_coordinates, check_real
 from flocknav.space import heading_vector
 
 
@@ -78,6 +78,7 @@ class Waypoints:
         for k, p in enumerate(pts):
             if not all(math.isfinite(c) for c in p):
                 raise ValueError(f"path.points[{k}]: got {p}, coordinates must be finite")
+            check_coordinates(f"path.points[{k}]", p)
         if not isinstance(self.closed, bool):
             raise ValueError(f"path.closed: got {self.closed!r}, must be true or false")
         if self.closed and self.length == 0.0 and len(pts) > 1:

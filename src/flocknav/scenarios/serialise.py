@@ -69,6 +69,17 @@ def obstacle_from_dict(data: dict[str, Any]) -> Obstacle | Obstacle3:
     return obstacle
 
 
+def _obstacle_at(k: int, data: dict[str, Any]) -> Obstacle | Obstacle3:
+    """Obstacle ``k`` of a scenario; its errors name it ``obstacles[k]``, not ``obstacle``."""
+    try:
+        return obstacle_from_dict(data)
+    except ValueError as exc:
+        text = str(exc)
+        if text.startswith(("obstacle.", "obstacle:")):
+            text = f"obstacles[{k}]{text[len('obstacle') :]}"
+        raise ValueError(text) from None
+
+
 def scenario_to_dict(scenario: Any) -> dict[str, Any]:
     """A :class:`flocknav.navigation.Scenario` as a JSON-ready dict."""
     out = {f.name: getattr(scenario, f.name) for f in fields(scenario)}
@@ -83,7 +94,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Any:
 
     data = dict(data)
     data["path"] = path_from_dict(data["path"])
-    data["obstacles"] = tuple(obstacle_from_dict(o) for o in data.get("obstacles", ()))
+    data["obstacles"] = tuple(_obstacle_at(k, o) for k, o in enumerate(data.get("obstacles", ())))
     for key in ("informed_start", "start_region"):
         if key in data:
             data[key] = tuple(data[key])
