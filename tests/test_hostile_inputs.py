@@ -440,6 +440,23 @@ def test_a_cold_cache_is_announced_on_stderr(monkeypatch):
     assert "compiling" not in runner.invoke(app, [*SMALL]).stderr
 
 
+def test_the_cold_cache_notice_checks_the_engine_of_the_runs_dimension(monkeypatch):
+    # A 3D run compiles the 3D engine (space3d.run3), not the 2D one: announced by it.
+    import flocknav.kernels
+    from flocknav.kernels import engine, space3d
+
+    for cold, dim, said in ((space3d.run3, "3", "about 1-2 min"), (engine.run, "2", "20-60 s"),
+                            (engine.run, "3", None), (space3d.run3, "2", None)):  # fmt: skip
+        monkeypatch.setattr(flocknav.kernels, "uncached", lambda *k, cold=cold: cold in k)
+        for command in (["align", "--agents", "20", "--max-steps", "5"],
+                        ["navigate", "--max-steps", "5"]):  # fmt: skip
+            result = runner.invoke(app, [*command, "--dim", dim, "--trials", "1", "--quiet"])
+            assert result.exit_code == 0, result.output
+            notices = [ln for ln in result.stderr.splitlines() if "compiling the kernels" in ln]
+            assert len(notices) == (0 if said is None else 1), (dim, cold, notices)
+            assert said is None or said in notices[0]
+
+
 # -- 12. the avoid summary says how many followed --------------------------------------------
 
 

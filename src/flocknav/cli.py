@@ -511,7 +511,7 @@ def _align(options: dict[str, Any]) -> None:
         raise _fail(str(exc)) from None
     from flocknav.trajectory import Trajectory
 
-    _compile_notice("align")
+    _compile_notice("align", dim=params.dim)
     with _stoppable() as stopped_by:
         try:
             with _progress(batch["trials"], params.model, quiet) as progress:
@@ -626,7 +626,7 @@ def _order(options: dict[str, Any]) -> None:
         _check_view(view, recorded_run.max_steps // record_every + 1, base.agents, base.dim)
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    _compile_notice("order")
+    _compile_notice("order", dim=base.dim)
     finished: list[Any] = []
     out_error: list[str] = []  # (the last failure to write --out, if it failed)
 
@@ -733,20 +733,28 @@ def _order_rows(curve: list[Any]) -> Any:
 order = app.command("order")(_command("order", _order))
 
 
-def _compile_notice(command: str, kinds: tuple[str, ...] = ()) -> None:
+def _compile_notice(command: str, kinds: tuple[str, ...] = (), dim: int = 2) -> None:
     """Say on stderr that a first run compiles its kernels (numba caches them after).
 
     ``kinds`` are the set-ups the command runs (``align`` and/or flights);
-    by default the command's own.
+    by default the command's own. ``dim`` 3: the 3D engine's kernels.
     """
     from flocknav.kernels import uncached
-    from flocknav.kernels.engine import run
     from flocknav.kernels.neighbours import neighbour_lists
 
     flights = any(kind not in ("align", "order") for kind in kinds or (command,))
-    if uncached(run, *((neighbour_lists,) if flights else ())):
+    if dim == 3:
+        from flocknav.kernels.space3d import run3 as engine
+
+        took = "1-2 min"
+    else:
+        from flocknav.kernels.engine import run as engine
+
+        took = "20-60 s"
+    if uncached(engine, *((neighbour_lists,) if flights else ())):
         typer.echo(
-            f"flocknav {command}: compiling the kernels (once; about 20 s, cached for later runs)",
+            f"flocknav {command}: compiling the kernels (once; about {took}, cached for later"
+            " runs)",
             err=True,
         )
 
@@ -988,7 +996,7 @@ def _fly(
     out, record, plot, page = paths
     recording = record is not None or page is not None
     scenario = batch["scenario"]
-    _compile_notice(command)
+    _compile_notice(command, dim=params.dim)
     finished: dict[int, Any] = {}  # trial -> FlightResult, as each flight ends
     begin = time.perf_counter()
     with _stoppable() as stopped_by:
