@@ -445,7 +445,7 @@ def test_the_cold_cache_notice_checks_the_engine_of_the_runs_dimension(monkeypat
     import flocknav.kernels
     from flocknav.kernels import engine, space3d
 
-    for cold, dim, said in ((space3d.run3, "3", "about 1-2 min"), (engine.run, "2", "20-60 s"),
+    for cold, dim, said in ((space3d.run3, "3", "about 30-90 s"), (engine.run, "2", "30-90 s"),
                             (engine.run, "3", None), (space3d.run3, "2", None)):  # fmt: skip
         monkeypatch.setattr(flocknav.kernels, "uncached", lambda *k, cold=cold: cold in k)
         for command in (["align", "--agents", "20", "--max-steps", "5"],

@@ -743,17 +743,17 @@ def _compile_notice(command: str, kinds: tuple[str, ...] = (), dim: int = 2) -> 
     from flocknav.kernels.neighbours import neighbour_lists
 
     flights = any(kind not in ("align", "order") for kind in kinds or (command,))
-    if dim == 3:
-        from flocknav.kernels.space3d import run3 as engine
+    if dim == 3:  # one compiled loop for 3D trials and flights
+        from flocknav.kernels.space3d import run3
 
-        took = "1-2 min"
+        cold = uncached(run3)
     else:
-        from flocknav.kernels.engine import run as engine
+        from flocknav.kernels.engine import run
 
-        took = "20-60 s"
-    if uncached(engine, *((neighbour_lists,) if flights else ())):
+        cold = uncached(run, *((neighbour_lists,) if flights else ()))
+    if cold:
         typer.echo(
-            f"flocknav {command}: compiling the kernels (once; about {took}, cached for later"
+            f"flocknav {command}: compiling the kernels (once; about 30-90 s, cached for later"
             " runs)",
             err=True,
         )
