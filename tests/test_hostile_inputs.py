@@ -926,7 +926,7 @@ def test_ctrl_c_outside_a_run_says_one_line_and_exits_130(monkeypatch):
     # silent exit 130: no word of what happened.
     import flocknav.cli
 
-    def interrupted(*args: Any) -> None:
+    def interrupted(*args: Any, **kwargs: Any) -> None:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(flocknav.cli, "_compile_notice", interrupted)
