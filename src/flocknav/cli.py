@@ -1332,7 +1332,6 @@ def _sweep(options: dict[str, Any]) -> None:
     config, out, workers, scheduler, quiet = _given(
         "sweep", options, "config", "out", "workers", "scheduler", "quiet"
     )
-    import signal
 
     from flocknav.sweeps import check_size, load_spec, pending, plan_workers, sweep
 
@@ -1372,13 +1371,8 @@ def _sweep(options: dict[str, Any]) -> None:
                 executor=client.get_executor() if client is not None else None,
             )  # fmt: skip
     except KeyboardInterrupt:
-        signum = stopped_by[0] if stopped_by else int(signal.SIGINT)
-        typer.echo(
-            f"flocknav sweep: stopped by {signal.Signals(signum).name}; {finished[0]} of "
-            f"{spec.chunks} chunks are in {out}; run the same command to resume",
-            err=True,
-        )
-        raise typer.Exit(code=128 + signum) from None
+        _stopped("sweep", stopped_by, f"{finished[0]} of {spec.chunks} chunks are in {out}; "
+                 "run the same command to resume")  # fmt: skip
     except ValueError as exc:
         raise _fail(str(exc)) from None
     finally:
@@ -1438,7 +1432,6 @@ def _tune(options: dict[str, Any]) -> None:
     stops it, keeping the finished evaluations in --study: the same command
     resumes.
     """
-    import signal
 
     typed = {k: options[k] for k in _TUNE_BATCH}  # over the config file's, when there is one
     options = _defaults("tune", {k: v for k, v in options.items() if k not in _TUNE_BATCH})
@@ -1515,15 +1508,12 @@ def _tune(options: dict[str, Any]) -> None:
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()
-        signum = stopped_by[0] if stopped_by else int(signal.SIGINT)
-        name = signal.Signals(signum).name
         if study is None:
             kept = "nothing is kept (no --study file); give --study FILE.db to make it resumable"
         else:
             done = len(tuning.completed(plan.study))
             kept = f"{done} of {budget} evaluations are in {study}; run the same command to resume"
-        typer.echo(f"flocknav tune: stopped by {name}; {kept}", err=True)
-        raise typer.Exit(code=128 + signum) from None
+        _stopped("tune", stopped_by, kept)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     finally:
