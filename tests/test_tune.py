@@ -198,6 +198,13 @@ def test_set_values_take_the_keys_types():
     assert got == {"agents": 30, "k_alpha": 2.5, "model": "wvem", "include_self": True}
     with pytest.raises(ValueError, match="agents: got 'x', must be an integer"):
         parse_set("align", ["agents=x"])
+    # A number too large for a float: parse_real's own refusal, not a bare "a number".
+    with pytest.raises(ValueError, match=r"noise: got '1e400', must be a number at most 1.798e"):
+        parse_set("align", ["noise=1e400"])
+    with pytest.raises(ValueError, match="regulation: got 'maybe', must be true or false"):
+        parse_set("avoid", ["regulation=maybe"])
+    with pytest.raises(ValueError, match=r"noise: got 'x', must be a number$"):
+        parse_set("align", ["noise=x"])
     with pytest.raises(ValueError, match="set: unknown key 'bogus' for align"):
         parse_set("align", ["bogus=1"])
     with pytest.raises(ValueError, match="set: got 'agents', must be key=value"):

@@ -377,20 +377,18 @@ def parse_set(kind: str, items: Sequence[str]) -> dict[str, Any]:
             raise ValueError(f"set: got {item!r}, must be key=value")
         check_keys(kind, {key: None}, "set")
         want = KEYS[kind][key]
-        try:
-            if want is bool:
-                flags = {"true": True, "on": True, "1": True, "false": False, "off": False,
-                         "0": False}  # fmt: skip
-                value: Any = flags[text.lower()]
-            elif want is int:
-                value = parse_integer(key, text)
-            elif want is float:
-                value = parse_real(key, text)
-            else:
-                value = text
-        except (KeyError, ValueError):
-            noun = {bool: "true or false", int: "an integer", float: "a number"}[want]
-            raise ValueError(f"{key}: got {text!r}, must be {noun}") from None
+        if want is bool:
+            flags = {"true": True, "on": True, "1": True, "false": False, "off": False,
+                     "0": False}  # fmt: skip
+            if text.lower() not in flags:
+                raise ValueError(f"{key}: got {text!r}, must be true or false")
+            value: Any = flags[text.lower()]
+        elif want is int:
+            value = parse_integer(key, text)  # (their own one-line refusals)
+        elif want is float:
+            value = parse_real(key, text)
+        else:
+            value = text
         if key in out and out[key] != value:
             raise ValueError(f"set: {key} given twice ({out[key]!r} and {value!r}), give it once")
         out[key] = value
