@@ -41,9 +41,7 @@ from flocknav.control import (
     Message,
     Mission,
     announce,
-    arrives,
     received,
-    relay,
     step,
 )
 from flocknav.navigation import (
@@ -53,7 +51,6 @@ from flocknav.navigation import (
     avoidance_scenario,
     initial_flock,
     navigation_scenario,
-    radio_key,
     run_flight,
     start_state,
 )
@@ -74,6 +71,8 @@ from flocknav.simulate import trial_seed
 from flocknav.swarm import algebraic_connectivity
 from tests import oracle
 from tests.test_3d_flights import _cap, _compare, _lift, _lift_scenario, oracle_step
+from tests.test_control import angle_between, fly_controllers
+from tests.test_radio import engine_mask
 
 runner = CliRunner()
 TOL = 1e-12
@@ -115,11 +114,6 @@ PERIODIC = Scenario(
     laps=0,
 )
 PERIODIC_PARAMS = FlockingParams(dim=3, boundary="periodic", box=4.0, agents=30)
-
-
-def _angles(a, b):
-    """The angle between unit vectors, last axis (atan2 of |a x b| and a . b)."""
-    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), (a * b).sum(-1))
 
 
 # --- 1. defaults: bit for bit ----------------------------------------------------------
@@ -259,7 +253,7 @@ def test_dynamics_bounds_hold_at_every_step_in_3d(a_max, omega_max, dt, noise, n
     v, e = _velocities(r, min(params.speed, params.v_max))
     change = np.linalg.norm(np.diff(v, axis=0), axis=-1)
     assert (change <= a_max * dt + 1e-12).all()
-    assert (_angles(e[:-1], e[1:]) <= omega_max + 1e-12).all()
+    assert (angle_between(e[:-1], e[1:]) <= omega_max + 1e-12).all()
     assert (np.linalg.norm(v, axis=-1) <= params.v_max + 1e-12).all()  # the speed cap holds
     np.testing.assert_allclose(np.linalg.norm(e, axis=-1), 1.0, rtol=0, atol=1e-12)
 
@@ -268,7 +262,7 @@ def test_the_bounds_bind_and_alpha_drones_obey_them():
     params, scenario = _open3(n=10, steps=60, elevation=1.2)  # the leader must climb steeply
     r = run_flight(replace(params, omega_max=0.02, a_max=0.004), scenario, seed=3, record_every=1)
     v, e = _velocities(r, min(params.speed, params.v_max))
-    turn = _angles(e[:-1], e[1:])
+    turn = angle_between(e[:-1], e[1:])
     assert np.isclose(turn[:, 0], 0.02, rtol=0, atol=1e-12).sum() >= 5  # the informed drone
     change = np.linalg.norm(np.diff(v, axis=0), axis=-1)
     assert np.isclose(change, 0.004, rtol=0, atol=1e-12).sum() >= 10
@@ -282,7 +276,7 @@ def _clamp(vd, o, e, dv_max, omega_max):
     v1 = o + change * scale[:, None]
     speed = np.linalg.norm(o, axis=1)
     r = np.where(speed[:, None] > 0, o / np.where(speed > 0, speed, 1.0)[:, None], e)
-    angle = _angles(r, v1)
+    angle = angle_between(r, v1)
     q = v1 - (v1 * r).sum(1)[:, None] * r
     q /= np.linalg.norm(q, axis=1)[:, None]
     cut = np.linalg.norm(v1, axis=1)[:, None] * (np.cos(omega_max) * r + np.sin(omega_max) * q)
@@ -325,7 +319,7 @@ def test_an_exactly_opposite_turn_goes_counter_clockwise_about_z():
     np.testing.assert_allclose(v[:3], (0.1 * math.cos(om), 0.1 * math.sin(om), 0.0), atol=1e-16)
     up = space3d.bounded_velocity3((0.0, 0.0, -0.1), (0.0, 0.0, 0.1), (0.0, 0.0, 1.0), math.inf,
                                    *args)  # fmt: skip
-    assert abs(_angles(np.array(up[:3]), np.array([0.0, 0.0, 1.0])) - om) < 1e-15
+    assert abs(angle_between(np.array(up[:3]), np.array([0.0, 0.0, 1.0])) - om) < 1e-15
     assert up[3] and abs(np.linalg.norm(up[:3]) - 0.1) < 1e-16
 
 
@@ -500,16 +494,6 @@ def test_the_loss_rate_is_p_loss_in_3d():
     assert r.series.delivered.sum() == r.messages_delivered
 
 
-def engine_mask(params, scenario, steps, seed, trial):
-    """The engine's loss decisions arrive[k, i, j], recomputed from its hash."""
-    rng = np.random.default_rng(trial_seed(seed, trial))
-    initial_flock(params, scenario, rng)
-    key = radio_key(rng)
-    n = params.agents
-    return np.array([[[arrives(key, k, i, j, params.p_loss) for j in range(n)] for i in range(n)]
-                     for k in range(steps)])  # fmt: skip
-
-
 def oracle_flight3(params, scenario, steps, arrive, delay, seed=0, trial=0):
     """The decentralised 3D flight, all drones at once in numpy, O(N^2) a step.
 
@@ -633,7 +617,7 @@ def test_the_3d_sensing_noise_has_its_law():
     assert abs(np.corrcoef(z.T)[0, 2]) < 0.1
     e = np.array([[m.u, m.v, m.w] for m in got])
     np.testing.assert_allclose(np.linalg.norm(e, axis=1), 1.0, rtol=0, atol=1e-14)
-    tilt = _angles(e, np.array([0.6, 0.8, 0.0]))
+    tilt = angle_between(e, np.array([0.6, 0.8, 0.0]))
     assert stats.kstest(tilt / 0.2, stats.halfnorm.cdf).pvalue > 1e-3
     # The tilt's direction, about the sent heading, is uniform.
     t1 = np.array([0.0, 0.0, 1.0])
@@ -651,90 +635,6 @@ def test_sensing_noise_reaches_the_3d_flight():
 
 
 # --- 7. the controller in 3D against the engine --------------------------------------------
-
-
-def fly_controllers3(params, scenario, steps, seed=0, trial=0, radio=False, counts=None,
-                     state=None):  # fmt: skip
-    """One 3D controller a drone, flown drone by drone in Python, for ``steps`` steps.
-
-    Ideal communication, or (``radio``) the engine's channel: its loss decisions,
-    delay and sensing noise from its hash with the flight's key (the controllers
-    keep the nearest ``max_neighbours`` themselves); ``counts`` (a list) then gets
-    each step's (delivered, lost) messages in range. The noise: the trial's own
-    (c, phi) draws. Returns positions and headings (steps + 1, N, 3) and the
-    layers (steps, N). ``state``: a FlightState to start from (its velocities too;
-    the rng then draws no start, as run_flight's).
-    """
-    config = DroneConfig.from_params(params)
-    rng = np.random.default_rng(trial_seed(seed, trial))
-    n = params.agents
-    vel = [None] * n
-    if state is None:
-        pos, e = initial_flock(params, scenario, rng)
-    else:
-        pos, e = state.positions, state.headings
-        vel = [None] * n if state.velocities is None else [tuple(v) for v in state.velocities]
-    missions = [Mission.from_scenario(scenario, i < params.informed) for i in range(n)]
-    drones = [DroneState.start(i, pos[i], e[i], missions[i], vel[i]) for i in range(n)]
-    key = radio_key(rng) if radio else 0
-    delay = params.delay if radio else 0
-    box = float(params.box or 0.0)
-    c_lo = -1.0 if params.noise >= 2 * math.pi else math.cos(params.noise / 2)
-    sent_by_step = []
-
-    def channel(k, i, sent):
-        out = [received(sent[j], key, k, i, params.sigma_pos, params.sigma_heading)
-               for j in range(n) if j != i]  # fmt: skip
-        return [m for m in out if arrives(key, k, i, m.sender, params.p_loss)]
-
-    def hears(k, i, r, now):
-        if k < delay:
-            return []
-        sent = sent_by_step[k - delay][r] if delay else now[r]
-        return channel(k, i, sent) if radio else [sent[j] for j in range(n)]
-
-    def tally(k):
-        if k < delay:
-            return (0, 0)
-        sent = sent_by_step[k - delay][0]
-        got = lost = 0
-        for i, d in enumerate(drones):
-            for j in range(n):
-                if j == i:
-                    continue
-                m = received(sent[j], key, k, i, params.sigma_pos, params.sigma_heading)
-                off = np.array([d.x - m.x, d.y - m.y, d.z - m.z])
-                if box:
-                    off -= box * np.round(off / box)
-                d2 = float(off[0] * off[0] + off[1] * off[1] + off[2] * off[2])
-                if d2 > 0.0 and math.sqrt(d2) <= config.reach:
-                    got, lost = (got + 1, lost) if arrives(key, k, i, j, params.p_loss) else (
-                        got, lost + 1)  # fmt: skip
-        return (got, lost)
-
-    positions = [[d.position for d in drones]]
-    headings = [[d.direction for d in drones]]
-    layers = []
-    for k in range(steps):
-        rounds = [[announce(config, d) for d in drones]]
-        for r in range(config.rounds):
-            rounds.append([relay(config, d, rounds[r][i], hears(k, i, r, rounds))
-                           for i, d in enumerate(drones)])  # fmt: skip
-        sent_by_step.append(rounds)
-        if counts is not None:
-            counts.append(tally(k))
-        if params.noise > 0:
-            turns = [(rng.uniform(c_lo, 1.0), rng.uniform(0.0, 2 * math.pi)) for _ in range(n)]
-        else:
-            turns = [0.0] * n
-        last = len(rounds) - 1
-        commands = [step(config, d, rounds[last][i], hears(k, i, last, rounds), turns[i])
-                    for i, d in enumerate(drones)]  # fmt: skip
-        layers.append([c.layer for c in commands])
-        drones = [c.state for c in commands]
-        positions.append([d.position for d in drones])
-        headings.append([d.direction for d in drones])
-    return np.array(positions), np.array(headings), np.array(layers)
 
 
 CITY = replace(
@@ -777,7 +677,7 @@ def test_3d_controllers_fly_the_engines_flight(case):
     params, scenario = IDEAL[case]
     steps = 250
     rec = _run(params, scenario, steps, seed=3, trial=1).recording
-    pos, head, layers = fly_controllers3(params, scenario, steps, seed=3, trial=1)
+    pos, head, layers = fly_controllers(params, scenario, steps, seed=3, trial=1)
     _agree(pos, head, layers, rec, float(params.box or 0.0), steps)
     if case.startswith(("avoid", "city")):
         assert (rec.flags[:steps] >= 2).any()  # drones detected an obstacle
@@ -845,8 +745,8 @@ def test_3d_controllers_with_the_engines_radio_fly_the_engines_flight(case):
     steps = 150
     got = _run(params, scenario, steps, seed=3, trial=1)
     counts: list = []
-    pos, head, layers = fly_controllers3(params, scenario, steps, seed=3, trial=1, radio=True,
-                                         counts=counts)  # fmt: skip
+    pos, head, layers = fly_controllers(params, scenario, steps, seed=3, trial=1, radio=True,
+                                        counts=counts)  # fmt: skip
     _agree(pos, head, layers, got.recording, float(params.box or 0.0), steps)
     counts = np.array(counts)
     assert (counts[:, 0] == got.series.delivered[:steps]).all()
@@ -877,7 +777,7 @@ def test_3d_controllers_with_dynamics_fly_the_engines_flight(case):
     params, scenario = DYNAMICS[case]
     steps = 250
     rec = _run(params, scenario, steps, seed=3, trial=1).recording
-    pos, head, layers = fly_controllers3(params, scenario, steps, seed=3, trial=1)
+    pos, head, layers = fly_controllers(params, scenario, steps, seed=3, trial=1)
     box = float(params.box or 0.0)
     _agree(pos, head, layers, rec, box, steps)
     # The bounds hold at every step, and bind (the informed drone's too).
@@ -886,7 +786,7 @@ def test_3d_controllers_with_dynamics_fly_the_engines_flight(case):
         d -= box * np.round(d / box)
     v = np.concatenate([min(params.speed, params.v_max) * head[:1], d])
     change = np.linalg.norm(np.diff(v, axis=0), axis=-1)
-    turn = _angles(v[:-1], v[1:])
+    turn = angle_between(v[:-1], v[1:])
     dv_max = params.a_max * params.dt
     assert (change <= dv_max + 1e-12).all() and (turn <= params.omega_max + 1e-12).all()
     cut = np.isclose(change, dv_max, rtol=0, atol=1e-12)
@@ -919,7 +819,7 @@ def test_3d_controllers_turn_an_exactly_opposite_velocity_as_the_engine(a_max, a
     state = FlightState(pos, np.tile(axis, (n, 1)), zeros, zeros, np.tile(-0.1 * axis, (n, 1)))
     steps = 80
     rec = _run(params, scenario, steps, state=state).recording
-    got, head, layers = fly_controllers3(params, scenario, steps, seed=2, trial=5, state=state)
+    got, head, layers = fly_controllers(params, scenario, steps, seed=2, trial=5, state=state)
     _agree(got, head, layers, rec, 0.0, steps)
     speed = 0.1 if a_max == math.inf else 0.05
     q = np.array([0.0, -1.0, 0.0]) if axis[2] == 0.0 else np.array([1.0, 0.0, 0.0])

@@ -105,10 +105,17 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
     each step's (delivered, lost) messages in range. Returns positions
     (steps + 1, N, 2), headings (steps + 1, N) and the layers of steps 0 ..
     steps - 1 (steps, N). ``state``: the flight's start (None: drawn).
+
+    In 3D (``params.dim`` 3; ideal or ``radio`` only) the noise is the trial's
+    (c, phi) draws of the spherical cap, and positions and headings are
+    3-vectors (steps + 1, N, 3).
     """
     config = DroneConfig.from_params(params)
     rng, drones = start(params, scenario, seed, trial, state)
     n = params.agents
+    three = params.dim == 3
+    box = float(params.box or 0.0)
+    c_lo = -1.0 if params.noise >= 2 * math.pi else math.cos(params.noise / 2)
     key = radio_key(rng) if radio else 0
     if radio:
         delay = params.delay
@@ -133,9 +140,14 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
                 if j == i:
                     continue
                 m = received(sent[j], key, k, i, params.sigma_pos, params.sigma_heading)
-                dx = oracle.minimum_image_vector(np.array(d.x - m.x), np.array(d.y - m.y),
-                                                 float(params.box or 0.0))  # fmt: skip
-                d2 = float(dx[0] * dx[0] + dx[1] * dx[1])
+                if three:
+                    off = np.array([d.x - m.x, d.y - m.y, d.z - m.z])
+                    if box:
+                        off -= box * np.round(off / box)
+                    d2 = float(off[0] * off[0] + off[1] * off[1] + off[2] * off[2])
+                else:
+                    dx = oracle.minimum_image_vector(np.array(d.x - m.x), np.array(d.y - m.y), box)
+                    d2 = float(dx[0] * dx[0] + dx[1] * dx[1])
                 if d2 > 0.0 and math.sqrt(d2) <= config.reach:
                     if arrives(key, k, i, j, params.p_loss):
                         got += 1
@@ -143,9 +155,12 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
                         lost += 1
         return (got, lost)
 
+    def heading(d):
+        return d.direction if three else d.heading
+
     sent_by_step = []  # every round's messages of every step
-    positions = [[(d.x, d.y) for d in drones]]
-    headings = [[d.heading for d in drones]]
+    positions = [[d.position for d in drones]]
+    headings = [[heading(d) for d in drones]]
     layers = []
 
     def hears(k, i, r, now):
@@ -169,7 +184,9 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
         sent_by_step.append(rounds)
         if counts is not None:
             counts.append(tally(k))
-        if params.noise > 0:
+        if params.noise > 0 and three:
+            turns = [(rng.uniform(c_lo, 1.0), rng.uniform(0.0, 2 * math.pi)) for _ in range(n)]
+        elif params.noise > 0:
             turns = [rng.uniform(-params.noise / 2, params.noise / 2) for _ in range(n)]
         else:
             turns = [0.0] * n
@@ -180,8 +197,8 @@ def fly_controllers(params, scenario, steps, seed=0, trial=0, arrive=None, delay
         ]
         layers.append([c.layer for c in commands])
         drones = [c.state for c in commands]
-        positions.append([(d.x, d.y) for d in drones])
-        headings.append([d.heading for d in drones])
+        positions.append([d.position for d in drones])
+        headings.append([heading(d) for d in drones])
     return np.array(positions), np.array(headings), np.array(layers)
 
 
@@ -571,7 +588,7 @@ def oracle_bounded(desired, previous, heading, dv_max, omega_max):
             q = np.cross([0.0, 0.0, 1.0], r)
             if not q.any():
                 q = np.array([1.0, 0.0, 0.0])
-    turned = (v.any() or False) and angle > omega_max
+    turned = bool(v.any()) and angle > omega_max
     if turned:
         q = q / np.linalg.norm(q)
         v = np.linalg.norm(v) * (math.cos(omega_max) * r + math.sin(omega_max) * q)

@@ -334,10 +334,15 @@ def _attempt(option: str, path: Path, write: Callable[[], object], errors: list[
         errors.append(str(exc))
         return False
     except OSError as exc:
-        reason = " ".join(str(exc.strerror or exc).split())
-        errors.append(f"{option}: cannot write {str(path)!r} ({reason[:200]})")
+        errors.append(_cannot_write(option, path, exc))
         return False
     return True
+
+
+def _cannot_write(option: str, path: Path, exc: OSError) -> str:
+    """The line for an output that failed to be written: the system's reason, on one line."""
+    reason = " ".join(str(exc.strerror or exc).split())
+    return f"{option}: cannot write {str(path)!r} ({reason[:200]})"
 
 
 def _report_errors(command: str, errors: list[str]) -> None:
@@ -354,13 +359,7 @@ def _report_errors(command: str, errors: list[str]) -> None:
 def _write_failed(option: str, path: Path, exc: OSError) -> typer.Exit:
     """One line for the output of a command that only writes it (plot, view, animate),
     when the writing fails (a full disk): exit status 1, not the traceback."""
-    errors: list[str] = []
-
-    def fail() -> None:
-        raise exc
-
-    _attempt(option, path, fail, errors)
-    typer.echo(f"error: {errors[0]}", err=True)
+    typer.echo(f"error: {_cannot_write(option, path, exc)}", err=True)
     return typer.Exit(code=1)
 
 

@@ -60,7 +60,7 @@ import math
 import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 if TYPE_CHECKING:
     from flocknav.navigation import FlockingParams, Scenario
@@ -203,26 +203,25 @@ def _basis(ux: float, uy: float, uz: float) -> tuple[Vector3, Vector3]:
     return (1.0 + sign * ux * ux * a, sign * b, -sign * ux), (b, sign + uy * uy * a, -uy)
 
 
-def _cap_turn(u: Vector3, c: float, phi: float) -> Vector3:
-    """The unit vector at polar angle arccos(c) and azimuth phi around u (the 3D noise)."""
-    ux, uy, uz = u
-    t1, t2 = _basis(ux, uy, uz)
-    st = math.sqrt(max(0.0, 1.0 - c * c))
+def _around(e: Vector3, ct: float, st: float, phi: float) -> Vector3:
+    """``st (cos(phi) t1 + sin(phi) t2) + ct e``: the unit vector at the angle of cosine ``ct``
+    and sine ``st`` from the unit e, towards the azimuth phi of e's basis (t1, t2)."""
+    ex, ey, ez = e
+    t1, t2 = _basis(ex, ey, ez)
     a = st * math.cos(phi)
     b = st * math.sin(phi)
-    return (a * t1[0] + b * t2[0] + c * ux, a * t1[1] + b * t2[1] + c * uy,
-            a * t1[2] + b * t2[2] + c * uz)  # fmt: skip
+    return (a * t1[0] + b * t2[0] + ct * ex, a * t1[1] + b * t2[1] + ct * ey,
+            a * t1[2] + b * t2[2] + ct * ez)  # fmt: skip
+
+
+def _cap_turn(u: Vector3, c: float, phi: float) -> Vector3:
+    """The unit vector at polar angle arccos(c) and azimuth phi around u (the 3D noise)."""
+    return _around(u, c, math.sqrt(max(0.0, 1.0 - c * c)), phi)
 
 
 def _tilt(e: Vector3, t: float, phi: float) -> Vector3:
     """The unit vector at the angle t from the unit e, towards the azimuth phi of the basis."""
-    ex, ey, ez = e
-    t1, t2 = _basis(ex, ey, ez)
-    ct = math.cos(t)
-    a = math.sin(t) * math.cos(phi)
-    b = math.sin(t) * math.sin(phi)
-    return (a * t1[0] + b * t2[0] + ct * ex, a * t1[1] + b * t2[1] + ct * ey,
-            a * t1[2] + b * t2[2] + ct * ez)  # fmt: skip
+    return _around(e, math.cos(t), math.sin(t), phi)
 
 
 # --- Dynamics: the velocity change and the turn of a step bounded (docs/realworld.md 2) ----
@@ -900,7 +899,7 @@ def _avoidance3(readings: Sequence[Reading], e: Vector3) -> Vector3 | None:
             if r.normal is None:
                 raise ValueError("readings: got a 2D reading (no normal), must be 3D (the drone)")
             if r.heading is not None:
-                heading = _vector("readings: heading", r.heading)
+                heading = cast(Vector3, r.heading)  # (a unit 3-vector: Reading checks)
                 continue
             nx, ny, nz = r.normal
             ex, ey, ez = e
@@ -1138,27 +1137,33 @@ def _demanded(config: DroneConfig, state: DroneState) -> tuple[float, Mission]:
     mission = state.mission
     points = mission.waypoints
     if not points:
-        return _real("mission.heading", mission.heading), mission
+        return cast(float, mission.heading), mission  # (an angle in 2D: DroneState checks)
     box = 0.0 if config.box is None else config.box
-    p = len(points)
+    wx, wy = points[mission.target]
+    d = math.hypot(_minimum_image(wx - state.x, box), _minimum_image(wy - state.y, box))
+    mission, ended = _advanced(mission, d <= config.speed)
+    if ended:
+        heading = state.heading  # the end of an open path: fly on
+    else:
+        wx, wy = points[mission.target]
+        heading = math.atan2(_minimum_image(wy - state.y, box), _minimum_image(wx - state.x, box))
+    return heading, mission
+
+
+def _advanced(mission: Mission, arrived: bool) -> tuple[Mission, bool]:
+    """The mission with its waypoint advanced when ``arrived`` at the target (docs/model.md
+    6.1), and whether an open path has ended (every waypoint reached: fly on)."""
+    p = len(mission.waypoints)
     target, arrivals = mission.target, mission.arrivals
-    wx, wy = points[target]
-    if math.hypot(_minimum_image(wx - state.x, box), _minimum_image(wy - state.y, box)) <= (
-        config.speed
-    ):
+    if arrived:
         arrivals += 1
         if mission.closed:
             target = (target + 1) % p
         elif target + 1 < p:
             target += 1
-    if not mission.closed and arrivals >= p:
-        heading = state.heading  # the end of an open path: fly on
-    else:
-        wx, wy = points[target]
-        heading = math.atan2(_minimum_image(wy - state.y, box), _minimum_image(wx - state.x, box))
     if (target, arrivals) != (mission.target, mission.arrivals):
         mission = replace(mission, target=target, arrivals=arrivals)
-    return heading, mission
+    return mission, not mission.closed and arrivals >= p
 
 
 def _demanded3(config: DroneConfig, state: DroneState) -> tuple[Vector3, Mission]:
@@ -1173,26 +1178,17 @@ def _demanded3(config: DroneConfig, state: DroneState) -> tuple[Vector3, Mission
         return h, mission
     box = 0.0 if config.box is None else config.box
     z = float(state.z or 0.0)
-    p = len(points)
-    target, arrivals = mission.target, mission.arrivals
-    wx, wy, wz = points[target]
+    wx, wy, wz = points[mission.target]
     dx = _minimum_image(wx - state.x, box)
     dy = _minimum_image(wy - state.y, box)
     dz = _minimum_image(wz - z, box)
-    if math.sqrt(dx * dx + dy * dy + dz * dz) <= config.speed:
-        arrivals += 1
-        if mission.closed:
-            target = (target + 1) % p
-        elif target + 1 < p:
-            target += 1
-    if not mission.closed and arrivals >= p:
+    mission, ended = _advanced(mission, math.sqrt(dx * dx + dy * dy + dz * dz) <= config.speed)
+    if ended:
         heading = e  # the end of an open path: fly on
     else:
-        wx, wy, wz = points[target]
+        wx, wy, wz = points[mission.target]
         heading = _unit3(_minimum_image(wx - state.x, box), _minimum_image(wy - state.y, box),
                          _minimum_image(wz - z, box), e)  # fmt: skip
-    if (target, arrivals) != (mission.target, mission.arrivals):
-        mission = replace(mission, target=target, arrivals=arrivals)
     return heading, mission
 
 

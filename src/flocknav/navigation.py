@@ -25,7 +25,6 @@ import numpy as np
 
 from flocknav.params import (
     BOUNDARIES,
-    MAX_MAGNITUDE,
     RunParams,
     check_choice,
     check_dim,
@@ -337,8 +336,9 @@ _OBSTACLE_KINDS = {2: (HalfPlane, Disc, Segment), 3: (HalfSpace, Sphere, Cylinde
 
 
 def _check_scenario_dim(path: Path, obstacles: Any, dim: int) -> None:
-    """Refuse a path or obstacle of the other dimension than the scenario's, or with a
-    coordinate beyond 1e100 in magnitude, in one line."""
+    """Refuse a path or obstacle of the other dimension than the scenario's, in one line.
+
+    (Their coordinates beyond 1e100 in magnitude they refuse themselves.)"""
     where = f"the scenario is {dim}D (informed_start has {dim} coordinates)"
     if isinstance(path, Waypoints) and path.dim != dim:
         raise ValueError(f"path: got {path.dim}D waypoints, must be {dim}D: {where}")
@@ -357,29 +357,6 @@ def _check_scenario_dim(path: Path, obstacles: Any, dim: int) -> None:
             )
         if not isinstance(o, _OBSTACLE_KINDS[dim]):
             raise ValueError(f"obstacles: got {o!r}, must be {names[dim]}")
-    for what, part in (("path", path), *((f"obstacles[{k}]", o) for k, o in enumerate(items))):
-        _check_magnitudes(what, part)
-
-
-def _numbers(value: Any) -> list[float]:
-    """The real numbers in a value, a tuple of them or a tuple of tuples."""
-    if isinstance(value, numbers.Real) and not isinstance(value, bool):
-        return [float(value)]
-    if isinstance(value, tuple | list):
-        return [v for item in value for v in _numbers(item)]
-    return []
-
-
-def _check_magnitudes(what: str, part: Any) -> None:
-    """Refuse a path's or an obstacle's coordinate beyond MAX_MAGNITUDE, as the options
-    are refused: distances to it would overflow the flight."""
-    for f in fields(part):
-        for v in _numbers(getattr(part, f.name)):
-            if math.isfinite(v) and abs(v) > MAX_MAGNITUDE:
-                raise ValueError(
-                    f"{what}.{f.name}: got {v:g}, must be at most {MAX_MAGNITUDE:g} in magnitude "
-                    "(larger values overflow the simulation)"
-                )
 
 
 def parse_failures(text: str) -> tuple[tuple[int, int], ...]:

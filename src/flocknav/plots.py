@@ -324,14 +324,7 @@ def quiver3d(
     for o in obstacles:
         _obstacle3d(ax, o, lo, hi)
     _path3d(ax, path)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(float(v) for v in hi - lo), zoom=0.85)  # (room for labels)
-    _ticks3d(ax, lo, hi)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
+    _limits3d(ax, lo, hi)
     if legend:
         handles, labels = ax.get_legend_handles_labels()
         ax.legend(handles[::-1], labels[::-1], loc="upper left", fontsize="small")
@@ -396,6 +389,18 @@ def _ticks3d(ax: Any, lo: np.ndarray, hi: np.ndarray) -> None:
         inside = [v for v in values if a <= v <= b] or [(a + b) / 2]
         axis.set_major_locator(FixedLocator([min(inside, key=lambda v: abs(v - (a + b) / 2))]))
     ax.tick_params(labelsize="small", pad=1)
+
+
+def _limits3d(ax: Any, lo: np.ndarray, hi: np.ndarray) -> None:
+    """A 3D view's limits ``[lo, hi]`` per axis, equal scales, the ticks and the labels."""
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(float(v) for v in hi - lo), zoom=0.85)  # (room for labels)
+    _ticks3d(ax, lo, hi)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
 
 
 def plane_polygon(
@@ -723,15 +728,8 @@ def _frame3d(
     lo, hi = limits
     if box:
         _cube(ax, float(box))
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(float(v) for v in hi - lo), zoom=0.85)  # (room for labels)
-    _ticks3d(ax, lo, hi)
+    _limits3d(ax, lo, hi)
     ax.view_init(elev=view[0], azim=view[1])
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
     if ax.get_legend_handles_labels()[1]:
         ax.legend(loc="upper left", fontsize="small")
 

@@ -36,9 +36,8 @@ from flocknav.state import (
     State3,
     check_given,
     consistency_3d,
-    initial_state_3d,
+    initial_state,
     paper_draws,
-    paper_initial_state,
     polarisation_3d,
     wrap_angle,
 )
@@ -458,9 +457,7 @@ def run_trial(
     check_trials_memory(params, run, 1, 1)
     rng = np.random.default_rng(trial_seed(seed, trial))
     if state is None:
-        state = (
-            initial_state_3d(params, rng) if params.dim == 3 else paper_initial_state(params, rng)
-        )
+        state = initial_state(params, rng)
     else:
         check_state(params, state)
     final, last, k_con, deg, phi, counts, snaps = advance(params, run, state, rng)

@@ -564,7 +564,7 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
             else:
                 step2 = all_sums(
                     st, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2,
-                    math.inf if record_sep else best2, sums, radio,
+                    math.inf if record_sep else best2, sums,
                 )  # fmt: skip
             close, live, same = _pair_counts(sums, gone, masked)
             close_pairs += 0.5 * (close - live * self_close)  # each pair seen from both ends

@@ -115,9 +115,11 @@ def _flight_sums(bx, by, bu, bv, t0, t8, xi, yi, ra2, forces, reach2, s2, best2,
     return closer
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
 def _pair_stats(bx, by, t0, t8, xi, yi, reach2, s2, best2, out, p):
-    """The pair statistics of :func:`_flight_sums` alone (rows ``CLOSE, ZERO``; returns closer)."""
+    """The pair statistics of :func:`_flight_sums` alone (rows ``CLOSE, ZERO``; returns how
+    many candidates within reach are closer than ``best2``). Its sums are of 0 and 1, exact
+    in any order, so the loop may be vectorised (``reassoc``)."""
     close = 0.0
     zero = 0.0
     closer = 0.0

@@ -24,13 +24,12 @@ from numba.cpython.unsafe.numbers import trailing_zeros
 
 from flocknav.kernels.flocking import (
     CA,
-    CLOSE,
     FX,
     FY,
     SA,
-    ZERO,
     _closest,
     _is_gone,
+    _pair_stats,
     all_sums,
 )
 from flocknav.kernels.grid import block_runs, cell_index, grid_shape, minimum_image, wrap_cell
@@ -627,9 +626,9 @@ def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
     those of :func:`~flocknav.kernels.flocking.all_sums` with ``stats_only``
     (same candidates, same images, same arithmetic; counts and minima do not
     depend on the order). The band holds positions alone, and the counting
-    loop (:func:`_count_close`) vectorises: its sums are of 0 and 1, exact in
-    any order. ``band``: ``(bx, by, col)`` scratch space (grown as needed);
-    returns ``(best2, band)``.
+    loop (:func:`~flocknav.kernels.flocking._pair_stats`) vectorises: its sums
+    are of 0 and 1, exact in any order. ``band``: ``(bx, by, col)`` scratch
+    space (grown as needed); returns ``(best2, band)``.
     """
     if brute:  # (a periodic box too small for cells: every drone at its minimum image)
         none = np.empty(0)
@@ -680,31 +679,10 @@ def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
             t0 = col[cx]
             t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach
             for p in range(start[cy * mx + cx], start[cy * mx + cx + 1]):
-                closer = _count_close(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
+                closer = _pair_stats(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
                 if closer > 0.0:
                     best2 = min(best2, _closest(bx, by, t0, t8, x[p], y[p], reach2))
     return best2, (bx, by, col)
-
-
-@njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
-def _count_close(bx, by, t0, t8, xi, yi, reach2, s2, best2, out, p):
-    """Rows ``CLOSE, ZERO`` of drone ``p`` over candidates ``t0:t8``; returns how many are
-    closer than ``best2`` within reach (flocking._pair_stats, vectorised: sums of 0 and 1)."""
-    close = 0.0
-    zero = 0.0
-    closer = 0.0
-    u0 = np.uint64(t0)
-    for k in range(t8 - t0):
-        t = u0 + np.uint64(k)
-        dx = xi - bx[t]
-        dy = yi - by[t]
-        d2 = dx * dx + dy * dy
-        close += 1.0 if d2 < s2 else 0.0
-        zero += 1.0 if d2 == 0.0 else 0.0
-        closer += 1.0 if (d2 > 0.0) & (d2 <= reach2) & (d2 < best2) else 0.0
-    out[CLOSE, p] = close
-    out[ZERO, p] = zero
-    return closer
 
 
 @njit(cache=True, nogil=True)
