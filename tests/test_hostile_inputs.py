@@ -1012,6 +1012,10 @@ def test_config_numbers_beyond_the_floats_are_not_read_as_inf(tmp_path):
     refused(runner.invoke(app, ["navigate", "--config", str(config), "--trials", "1"]),
             f"config: '{config}' line 2: got 1e400, must be a number at most 1.798e+308 in "
             "magnitude (it would read as inf; write inf for infinity)")  # fmt: skip
+    # The line is the value's, not the first place its text appears (a comment here).
+    config.write_text("# a_max = 1e400 would be refused\nagents = 10\na_max = 1e400\n")
+    refused(runner.invoke(app, ["navigate", "--config", str(config), "--trials", "1"]),
+            f"config: '{config}' line 3: got 1e400, must be")  # fmt: skip
     sweep = tmp_path / "s.toml"
     sweep.write_text('kind = "navigate"\ntrials = 1\n[grid]\na_max = [1.0, -1e400]\n')
     refused(runner.invoke(app, ["sweep", str(sweep), "--out", str(tmp_path / "o")]),

@@ -8,6 +8,7 @@ values of the wrong type are errors, never ignored.
 from __future__ import annotations
 
 import math
+import re
 import sys
 import tomllib
 from collections.abc import Mapping
@@ -55,7 +56,7 @@ def read_toml(path: str | Path, option: str = "config") -> dict[str, Any]:
     def number(literal: str) -> float:  # 1e400 is refused as on the command line
         value = float(literal)
         if math.isinf(value) and "inf" not in literal:
-            line = text[: text.find(literal)].count("\n") + 1
+            line = _line_of(text, literal)
             raise ValueError(
                 f"{option}: {name} line {line}: got {literal}, must be a number at most "
                 f"{sys.float_info.max:.4g} in magnitude (it would read as inf; write inf for "
@@ -67,6 +68,16 @@ def read_toml(path: str | Path, option: str = "config") -> dict[str, Any]:
         return tomllib.loads(text, parse_float=number)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{option}: {name} is not valid TOML: {exc}") from None
+
+
+def _line_of(text: str, literal: str) -> int:
+    """The first line holding the number ``literal`` as a value of its own (not in a
+    comment, not inside another number); 1 if none is found."""
+    token = re.compile(r"(?<![\w.+-])" + re.escape(literal) + r"(?![\w.])")
+    for number, line in enumerate(text.splitlines(), start=1):
+        if token.search(line.split("#", 1)[0]):
+            return number
+    return 1
 
 
 def load_config(path: Path, types: Mapping[str, type]) -> dict[str, Any]:
