@@ -149,3 +149,43 @@ def test_tune_md_example(tmp_path, monkeypatch):
     assert set(r.best) == {"k_alpha", "k_beta"}
     assert r.default == {"k_alpha": 10.0, "k_beta": 5.0}
     assert len(namespace["table"]) >= 1 and (tmp_path / "tune.db").exists()
+
+
+def test_3d_md_picture_scripts_run_and_say_true(tmp_path, monkeypatch):
+    # The two scripts that made docs/3d-snapshot.png and docs/3d-flight.png, run in a
+    # scratch folder with its own docs/ (the repository's pictures are left alone).
+    scripts = re.findall(r"python - <<'EOF'\n(.*?)^EOF", (ROOT / "docs" / "3d.md").read_text(),
+                         flags=re.S | re.M)  # fmt: skip
+    assert len(scripts) == 2
+    (tmp_path / "docs").mkdir()
+    monkeypatch.chdir(tmp_path)
+    snapshot: dict[str, Any] = {}
+    exec(compile(scripts[0], "docs/3d.md", "exec"), snapshot)
+    assert "k_con = 125" in scripts[0]
+    assert snapshot["fn"].run_trial(snapshot["params"], seed=0).k_con == 125
+    flight: dict[str, Any] = {}
+    exec(compile(scripts[1], "docs/3d.md", "exec"), flight)
+    assert "all 14 follow" in scripts[1] and flight["result"].followers == 14
+    for name in ("3d-snapshot.png", "3d-flight.png"):
+        assert (tmp_path / "docs" / name).stat().st_size > 20_000, name
+
+
+def test_benchmark_commands_name_options_their_scripts_have():
+    # benchmarks/README.md's commands are not run here (they time the machine): their
+    # options must be the scripts' own.
+    lines = re.findall(r"benchmarks/(bench_\w+\.py)([^`\n#]*)",
+                       (ROOT / "benchmarks" / "README.md").read_text())  # fmt: skip
+    scripts = {script for script, _ in lines}
+    assert len(scripts) >= 4 and scripts <= {
+        p.name for p in (ROOT / "benchmarks").glob("bench_*.py")
+    }
+    helps = {
+        script: subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--help"],
+                               capture_output=True, text=True, check=True).stdout
+        for script in scripts
+    }  # fmt: skip
+    unknown = [(script, option) for script, rest in lines
+               for option in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", rest)
+               if option not in helps[script]]  # fmt: skip
+    assert unknown == []
+    assert sum(len(re.findall(r"--[a-z]", rest)) for _, rest in lines) >= 8  # the scan sees them
