@@ -108,20 +108,21 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     around it, in the order of the cells (row by row) and, within a cell, of
     the labels. Receivers come sorted by the engine's cells (in the periodic
     box the same grid when there is no sensing noise), so a block's senders
-    are copied once into one contiguous buffer, each at its image next to
-    the block (the runs' periodic shifts), with their labels. Inside the box
-    (no shift, no noise) each receiver then makes one pass over the block
-    that vectorises, 64 candidates at a time: the exact range test and, with
-    loss, every candidate's loss draw, into bits of the messages in range
-    and of those that arrive; only the arrived are then visited, in order.
-    Across a periodic edge, in brute force, or with sensing noise
-    (:func:`_in_range`), a first pass keeps the candidates within a hair
-    more than the window, and only these go through the exact test (by the
-    minimum image) and the noise; then the loss draws
-    (:func:`_keep_arrived`). Results do not depend on the first pass: it
-    keeps every candidate the exact test can accept, in the same order, and
-    a loss draw of a message out of range decides nothing. Then the nearest
-    K (:func:`_nearest`).
+    are copied once into one contiguous buffer with their labels, padded
+    with far-away entries to whole vectors of 8. Without sensing noise each
+    receiver then makes one pass over the block that vectorises, 64
+    candidates at a time: each candidate's differences by the minimum image
+    (the exact ones: no candidate is shifted), the exact range test and,
+    with loss, every candidate's loss draw, into bits of the messages in
+    range and of those that arrive; only the arrived are then visited, in
+    order. In brute force, or with sensing noise (:func:`_in_range`; the
+    block's senders then at their images next to it, the runs' periodic
+    shifts), a first pass keeps the candidates within a hair more than the
+    window, and only these go through the exact test (by the minimum image)
+    and the noise; then the loss draws (:func:`_keep_arrived`). Results do
+    not depend on the first pass: it keeps every candidate the exact test
+    can accept, in the same order, and a loss draw of a message out of range
+    decides nothing. Then the nearest K (:func:`_nearest`).
 
     ``flight``: ``(weights, ra2, forces, out)`` as for :func:`radio_sums`.
     With a delay (``src != dst``) the senders' codes are all known already:
@@ -138,7 +139,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = radio
     off, nj, ndx, ndy, nd2, nu, nv = csr
     order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj = work[:11]
-    mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv = work[11:]
+    mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv = work[11:22]
+    below, cd2 = work[22:]
     n = s.shape[1]
     px = s[X]
     py = s[Y]
@@ -223,7 +225,9 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     total = 0
     last = -1
     nb = 0
-    exact = False  # (whether the block's pass is the exact test)
+    nb8 = 0
+    one = np.uint64(1)
+    exact = not (brute or noisy_pos)  # (whether the block's pass is the exact test)
     for p in range(n):
         if masked and gone[p]:  # a failed drone receives nothing
             off[p + 1] = total
@@ -245,53 +249,63 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
             cc = cell_index(xi, yi, mx, my, h, x0, y0)
             if cc != last:  # (receivers come sorted by cell: mostly the last one's block)
                 nr = _block_runs(cc, mx, my, box, cstart, lo, hi, shx, shy)
-                nb = 0
-                exact = not noisy_pos
+                ub = np.uint64(0)  # (unsigned indices: no negative-index checks)
                 for r in range(nr):
-                    ex = shx[r]
-                    ey = shy[r]
-                    if ex != 0.0 or ey != 0.0:
-                        exact = False
-                    for q in range(lo[r], hi[r]):
-                        cbx[nb] = bx[q] + ex
-                        cby[nb] = by[q] + ey
-                        cq[nb] = q
-                        cj[nb] = order[q]
-                        nb += 1
+                    # Without sensing noise, the senders' own positions (the pass takes
+                    # minimum images); with it, their images next to the block.
+                    ex = shx[r] if noisy_pos else 0.0
+                    ey = shy[r] if noisy_pos else 0.0
+                    q = np.uint64(lo[r])
+                    end = np.uint64(hi[r])
+                    while q < end:
+                        cbx[ub] = bx[q] + ex
+                        cby[ub] = by[q] + ey
+                        cq[ub] = q
+                        cj[ub] = order[q]
+                        ub += one
+                        q += one
+                nb = np.int64(ub)
+                nb8 = (nb + 7) // 8 * 8  # (whole vectors: far-away pads after the block)
+                for t in range(nb, nb8):
+                    cbx[t] = math.inf
+                    cby[t] = math.inf
+                    cj[t] = -1
                 last = cc
         # The messages in range, in candidate order: labels mj, squared distances
         # md2, and where their differences (receiver minus sender, the minimum
-        # image) are: mt, candidate t of the block (exact: xi - cbx[t], yi -
-        # cby[t]), else message t's (mdx[t], mdy[t]).
-        if exact:  # (in range, not shifted: the differences are the minimum images)
-            c = 0
+        # image) are: (mdx[mt[e]], mdy[mt[e]]) (the pass: by candidate; else by
+        # message).
+        if exact:  # (no sensing noise: each candidate's minimum image is exact)
+            uc = np.uint64(0)
             heard = 0
-            for base in range(0, nb, 64):
-                # 64 candidates at a time, in a loop that vectorises: which are in
-                # range and, with loss, which of these arrive (their loss draws, for
-                # every candidate), as bits; then those kept, in order.
+            for base in range(0, nb8, 64):
+                # 64 candidates at a time, in a loop that vectorises: each one's
+                # differences and whether it is in range and, with loss, whether it
+                # arrives (its loss draw), as bits; then those kept, in order.
                 u0 = np.uint64(base)
                 kept = np.uint64(0)
-                for e in range(min(nb - base, 64)):
-                    t = u0 + np.uint64(e)  # (unsigned: no negative-index checks)
-                    dx = xi - cbx[t]
-                    dy = yi - cby[t]
+                for e in range(min(nb8 - base, 64)):
+                    t = u0 + np.uint64(e)
+                    dx = minimum_image(xi - cbx[t], box)
+                    dy = minimum_image(yi - cby[t], box)
                     d2 = dx * dx + dy * dy
+                    mdx[t] = dx
+                    mdy[t] = dy
+                    cd2[t] = d2
                     j = cj[t]
                     hit = (d2 > 0.0) & (d2 <= lim2) & (j != i)
                     heard += 1 if hit else 0
                     if lossy:
                         hit = hit & (_chain(_chain(hk, j), 0) >> _S11 >= lose)
-                    kept |= (np.uint64(1) << np.uint64(e)) if hit else np.uint64(0)
+                    kept |= (one << np.uint64(e)) if hit else np.uint64(0)
                 while kept != 0:
-                    t = base + trailing_zeros(kept)
-                    kept &= kept - np.uint64(1)
-                    dx = xi - cbx[t]
-                    dy = yi - cby[t]
-                    mt[c] = t
-                    mj[c] = cj[t]
-                    md2[c] = dx * dx + dy * dy
-                    c += 1
+                    t = u0 + np.uint64(trailing_zeros(kept))
+                    kept &= kept - one
+                    mt[uc] = t
+                    mj[uc] = cj[t]
+                    md2[uc] = cd2[t]
+                    uc += one
+            c = np.int64(uc)
             lost += heard - c
         else:
             c = _in_range(xi, yi, i, nb, brute, noisy_pos, cbx, cby, cq, cand, order, bx, by,
@@ -306,26 +320,27 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
         keep = c
         if max_nb > 0 and c > max_nb:
             keep = max_nb
-            _nearest(mj, md2, c, keep, rank)
+            _nearest(mj, md2, c, keep, rank, below)
         else:
             for e in range(c):
                 rank[e] = e
         if inline:  # the layer and the sums at once, from the kept messages
             led = alpha[p]
-            for rnd in range(1, hops):
+            for rnd in range(1, hops):  # (unsigned indices: no negative-index checks)
                 best = far
+                codes = rcode[src, rnd - 1]
                 for t in range(0 if led else keep):
-                    e = rank[t]
+                    e = np.uint64(rank[t])
                     if md2[e] <= r2:
-                        best = min(best, rcode[src, rnd - 1, mj[e]])
+                        best = min(best, codes[np.uint64(mj[e])])
                 rcode[dst, rnd, i] = 1 if led else min(far, best + 1)
             sa = 0.0
             ca = 0.0
             fx = 0.0
             fy = 0.0
             for t in range(0 if led else keep):  # (an alpha drone's are neither)
-                e = rank[t]
-                j = mj[e]
+                e = np.uint64(rank[t])
+                j = np.uint64(mj[e])
                 d2 = md2[e]
                 if d2 <= ra2:
                     if turned:
@@ -342,13 +357,9 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                 d = math.sqrt(d2)
                 if d <= r_att:
                     f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
-                    q = mt[e]
-                    if exact:
-                        fx += f * (xi - cbx[q])
-                        fy += f * (yi - cby[q])
-                    else:
-                        fx += f * mdx[q]
-                        fy += f * mdy[q]
+                    q = np.uint64(mt[e])
+                    fx += f * mdx[q]
+                    fy += f * mdy[q]
             out[SA, p] = sa
             out[CA, p] = ca
             out[FX, p] = fx
@@ -373,8 +384,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
             q = mt[e]
             w = total + t
             nj[w] = j
-            ndx[w] = xi - cbx[q] if exact else mdx[q]
-            ndy[w] = yi - cby[q] if exact else mdy[q]
+            ndx[w] = mdx[q]
+            ndy[w] = mdy[q]
             nd2[w] = md2[e]
             nu[w] = hu
             nv[w] = hv
@@ -394,16 +405,15 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
     work = (order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj,
-            mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv)  # fmt: skip
+            mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv, below, cd2)  # fmt: skip
     return (off, nj, ndx, ndy, nd2, nu, nv), work, delivered, lost, n_alpha
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _in_range(xi, yi, i, nb, brute, noisy_pos, cbx, cby, cq, cand, order, bx, by, box,
               loose2, lim2, win2, hk, sigma_pos, slack, mt, mj, md2, mdx, mdy):  # fmt: skip
-    """Receiver ``i``'s messages in range (:func:`radio_receive`), in candidate order, when
-    the candidates are not all at their own positions: brute force (every sender), a block
-    across a periodic edge, or sensing noise.
+    """Receiver ``i``'s messages in range (:func:`radio_receive`), in candidate order, in
+    brute force (every sender) or with sensing noise.
 
     Message ``e`` gets its label ``mj[e]``, squared distance ``md2[e]`` and
     differences ``mdx[e], mdy[e]`` (receiver minus sender, the minimum image;
@@ -517,27 +527,31 @@ def _range_limit(reach):
 def radio_work(n):
     """The scratch space of :func:`radio_receive` for ``n`` drones."""
     return (np.empty(n, np.int64), np.empty(2, np.int64),
-            np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
-            np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64),
-            np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n),
+            np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n + 8), np.empty(n + 8),
+            np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n + 8, np.int64),
+            np.empty(n, np.int64), np.empty(n + 8), np.empty(n + 8), np.empty(n + 8),
             np.empty(n, np.int64), np.empty(9, np.int64),
             np.empty(9, np.int64), np.empty(9), np.empty(9), np.empty(n, np.int64),
-            np.empty(n), np.empty(n))  # fmt: skip
+            np.empty(n), np.empty(n), np.empty(n + 8, np.int64), np.empty(n + 8))  # fmt: skip
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _nearest(mj, md2, c, keep, rank):
+def _nearest(mj, md2, c, keep, rank, below):
     """The ``keep`` smallest of messages ``0 .. c - 1`` by ``(md2, mj)``, in that order.
 
     Writes their indices into ``rank[:keep]`` (``keep < c``; ``rank[keep]``
     gets the rest). Each message's rank is counted, by distance alone and
     branch-free (branch mispredictions, not comparisons, are what a
-    selection of 7 of about 15 costs); when two distances are equal (the
-    ranks then do not add up to 0 + 1 + ... + (c - 1)) they are counted
-    again with the labels as tie-break. Many messages and few kept (c > 64
-    and c > 8 keep: a dense clump): a selection sort of the indices instead,
-    O(keep c) rather than O(c^2). Labels are distinct, so the order is total
-    and the result is the full sort's first ``keep``.
+    selection of 7 of about 15 costs): ``below[e]``, the messages closer
+    than message ``e``, for all ``e`` at once, one message ``f`` at a time,
+    in a loop over ``e`` that vectorises (``md2`` is padded with inf to whole
+    vectors; ``md2`` and ``below`` need room for ``c + 7``). When two
+    distances are equal (the ranks then do not add up to 0 + 1 + ... +
+    (c - 1)) they are counted again with the labels as tie-break. Many
+    messages and few kept (c > 64 and c > 8 keep: a dense clump): a
+    selection sort of the indices instead, O(keep c) rather than O(c^2).
+    Labels are distinct, so the order is total and the result is the full
+    sort's first ``keep``.
     """
     if c > 64 and c > 8 * keep:
         for e in range(c):
@@ -551,24 +565,28 @@ def _nearest(mj, md2, c, keep, rank):
                     best = e
             rank[t], rank[best] = rank[best], rank[t]
         return
+    c8 = (c + 7) // 8 * 8
+    for e in range(c, c8):
+        md2[e] = math.inf
+    below[:c8] = 0
+    for f in range(c):
+        df = md2[f]
+        for e in range(c8):
+            below[e] += 1 if df < md2[e] else 0
     total = 0
     for e in range(c):
-        de = md2[e]
-        below = 0
-        for f in range(c):
-            below += 1 if md2[f] < de else 0
-        total += below
-        rank[min(below, keep)] = e
+        total += below[e]
+        rank[min(below[e], keep)] = e
     if total == c * (c - 1) // 2:
         return
     for e in range(c):
         de = md2[e]
         je = mj[e]
-        below = 0
+        ahead = 0
         for f in range(c):
             df = md2[f]
-            below += 1 if (df < de) | ((df == de) & (mj[f] < je)) else 0
-        rank[min(below, keep)] = e
+            ahead += 1 if (df < de) | ((df == de) & (mj[f] < je)) else 0
+        rank[min(ahead, keep)] = e
 
 
 @njit(cache=True, nogil=True)
