@@ -176,9 +176,8 @@ def test_benchmark_commands_name_options_their_scripts_have():
     lines = re.findall(r"benchmarks/(bench_\w+\.py)([^`\n#]*)",
                        (ROOT / "benchmarks" / "README.md").read_text())  # fmt: skip
     scripts = {script for script, _ in lines}
-    assert len(scripts) >= 4 and scripts <= {
-        p.name for p in (ROOT / "benchmarks").glob("bench_*.py")
-    }
+    # Every benchmark script is documented there, and only those.
+    assert scripts == {p.name for p in (ROOT / "benchmarks").glob("bench_*.py")}
     helps = {
         script: subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--help"],
                                capture_output=True, text=True, check=True).stdout
