@@ -80,7 +80,8 @@ class HalfPlane:
     def distance(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=float).reshape(-1, 2)
         g = self.geometry()
-        return (p[:, 0] - g[0]) * g[2] + (p[:, 1] - g[1]) * g[3]
+        d: np.ndarray = (p[:, 0] - g[0]) * g[2] + (p[:, 1] - g[1]) * g[3]
+        return d
 
 
 def wall(x: float = 13.0, detection: float = 1.0, heading: float | None = math.pi / 2) -> HalfPlane:
@@ -111,7 +112,8 @@ class Disc:
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         p = np.asarray(points, dtype=float).reshape(-1, 2)
-        return np.hypot(p[:, 0] - self.center[0], p[:, 1] - self.center[1]) - self.radius
+        d: np.ndarray = np.hypot(p[:, 0] - self.center[0], p[:, 1] - self.center[1]) - self.radius
+        return d
 
 
 @dataclass(frozen=True)
