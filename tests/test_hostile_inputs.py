@@ -888,12 +888,13 @@ def test_order_reads_a_config_with_the_keys_of_its_sweep_points(tmp_path):
 # -- Ctrl-C during the first compile ------------------------------------------------------
 
 
-def test_ctrl_c_during_the_first_compile_says_one_line_and_exits_130(tmp_path):
+def test_ctrl_c_during_the_first_compile_says_what_it_waits_for_and_exits_130(tmp_path):
     # A cold cache (its own NUMBA_CACHE_DIR): the worker threads compile for 20 s or more,
     # and nothing interrupts a compile. The first Ctrl-C let the running trials end; the
     # second stopped the run (its line said), but the interpreter then joined the
     # compiling threads, and the third Ctrl-C printed a KeyboardInterrupt traceback from
-    # threading._shutdown. Now the run ends at the second: one line, exit 130.
+    # threading._shutdown. Now the first says that it waits for the trials under way
+    # (the wait looked like a hang), and the run ends at the second: its line, exit 130.
     import signal
     import time
 
@@ -915,8 +916,9 @@ def test_ctrl_c_during_the_first_compile_says_one_line_and_exits_130(tmp_path):
     assert process.returncode == 130, err
     assert "Traceback" not in err and out == ""
     assert err.splitlines() == [
+        "flocknav: stopping once the trials under way have ended (Ctrl-C again: at once)",
         "flocknav align: stopped by SIGINT; nothing is kept (the trials' table and files are "
-        "written when all trials have run)"
+        "written when all trials have run)",
     ]
     assert time.monotonic() - begin < 10.0  # not after the compile (20 s or more)
 

@@ -216,3 +216,24 @@ def test_a_failing_progress_callback_stops_the_batch():
     with pytest.raises(KeyboardInterrupt):
         simulate.map_trials(one, 10_000, 2, progress)
     assert len(started) < 100  # the running trials end, no new one starts
+
+
+def test_ctrl_c_says_that_it_waits_for_the_trials_under_way(capsys):
+    import threading
+
+    release = threading.Event()
+
+    def one(i):
+        if i > 0:  # trial 0 ends at once; the others wait until the Ctrl-C came
+            release.wait(10)
+
+    def progress(done):
+        threading.Timer(0.2, release.set).start()  # (the trials end after the line)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate.map_trials(one, 100, 2, progress)
+    assert capsys.readouterr().err == simulate.STOPPING + "\n"
+    with pytest.raises(KeyboardInterrupt):  # nothing under way (one worker): no such line
+        simulate.map_trials(one, 3, 1, progress)
+    assert capsys.readouterr().err == ""

@@ -19,6 +19,7 @@ import itertools
 import math
 import os
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -140,6 +141,9 @@ class Recording:
         return pd.DataFrame(cols)
 
 
+STOPPING = "flocknav: stopping once the trials under way have ended (Ctrl-C again: at once)"
+
+
 def map_trials(
     one: Callable[[int], Any],
     trials: int,
@@ -154,7 +158,9 @@ def map_trials(
     The compiled kernels release the GIL, so threads run trials truly in
     parallel. ``progress(done)`` is called, in the calling thread, after each
     finished trial. If ``one`` raises, no new trial starts, the running ones
-    finish, and the first error is raised here.
+    finish, and the first error is raised here. On Ctrl-C (KeyboardInterrupt)
+    likewise; while trials are still under way, the line ``STOPPING`` is
+    written to stderr first, so that the wait for them is not taken for a hang.
     """
     check_int("trials", trials, minimum=1)
     if workers is not None:
@@ -198,8 +204,12 @@ def map_trials(
                     progress(done)
             for future in futures:
                 future.result()
-        except BaseException:
+        except BaseException as exc:
             stop.set()  # (an error, or Ctrl-C: let the running trials end, start none)
+            if isinstance(exc, KeyboardInterrupt) and not all(f.done() for f in futures):
+                # (the pool's exit waits for them: say so, or the wait looks like a hang)
+                sys.stderr.write(STOPPING + "\n")
+                sys.stderr.flush()
             raise
     return results
 
