@@ -423,6 +423,7 @@ _COMPONENT = st.floats(-1.0, 1.0).map(lambda c: c if abs(c) >= 1e-300 else 0.0)
 )
 @example([0.0, 1.876728174823824e-240, 1.0], [0.0, 0.5, 0.0], [1.0, 1.0, 1.0])  # the bug
 @example([1.175494351e-38, -1.0, -5.622827969508623e-302], [0.0] * 3, [1.0] * 3)
+@example([0.0, 1.0, 1.0], [0.0, 4.2457676076588344e-13, 0.0], [1.0, 2.0, 1.0])  # a sliver
 def test_plane_polygon_lies_on_the_plane_inside_the_box_convex_and_ordered(normal, at, size):
     lo, hi = np.zeros(3), np.array(size)
     n = np.array(normal) / np.linalg.norm(normal)
@@ -432,9 +433,11 @@ def test_plane_polygon_lies_on_the_plane_inside_the_box_convex_and_ordered(norma
     if poly.shape[0] > 0:
         assert np.abs((poly - point) @ n).max() < 1e-9  # on the plane
         assert (poly >= lo - 1e-9).all() and (poly <= hi + 1e-9).all()  # in the box
-        # Convex and in order around: every turn the same way about the normal.
+        # Convex and in order around: every turn the same way about the normal (turns
+        # measured against the largest: a plane a hair off an edge cuts a sliver, whose
+        # turns are all tiny, about its width).
         turns = np.cross(np.roll(poly, -1, axis=0) - poly, np.roll(poly, -2, axis=0) - poly) @ n
-        big = np.abs(turns) > 1e-9
+        big = np.abs(turns) > 1e-6 * np.abs(turns).max()
         assert (np.sign(turns[big]) == np.sign(turns[big][0])).all()
     # Its area is the box's cross-section: of random points of a square of the plane
     # around the point (side 2|hi|, so it covers the box's cross-section), the share in
