@@ -463,11 +463,10 @@ def test_nearest_is_the_full_sorts_first_k(seed):
     c = int(rng.integers(2, 80 if seed % 4 else 300))  # (and the selection sort of many)
     keep = int(rng.integers(1, c if seed % 8 else min(c, 5)))
     levels = int(rng.integers(1, 2 * c))  # (few levels: many equal distances)
-    md2 = np.full(c + 7, np.nan)  # (room for the pads _nearest writes)
-    md2[:c] = rng.integers(1, levels + 1, c) / levels
+    md2 = rng.integers(1, levels + 1, c) / levels
     mj = rng.permutation(10 * c)[:c]
     rank = np.full(c, -1)
-    kradio._nearest(mj, md2, c, keep, rank, np.full(c + 7, -1))
+    kradio._nearest(mj, md2, c, keep, rank)
     want = sorted(range(c), key=lambda e: (md2[e], mj[e]))[:keep]
     assert list(rank[:keep]) == want
 

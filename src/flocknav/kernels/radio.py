@@ -140,7 +140,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     off, nj, ndx, ndy, nd2, nu, nv = csr
     order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj = work[:11]
     mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv = work[11:22]
-    below, cd2 = work[22:]
+    cd2 = work[22]
     n = s.shape[1]
     px = s[X]
     py = s[Y]
@@ -320,7 +320,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
         keep = c
         if max_nb > 0 and c > max_nb:
             keep = max_nb
-            _nearest(mj, md2, c, keep, rank, below)
+            _nearest(mj, md2, c, keep, rank)
         else:
             for e in range(c):
                 rank[e] = e
@@ -405,7 +405,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
     work = (order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj,
-            mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv, below, cd2)  # fmt: skip
+            mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv, cd2)  # fmt: skip
     return (off, nj, ndx, ndy, nd2, nu, nv), work, delivered, lost, n_alpha
 
 
@@ -529,29 +529,27 @@ def radio_work(n):
     return (np.empty(n, np.int64), np.empty(2, np.int64),
             np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n + 8), np.empty(n + 8),
             np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n + 8, np.int64),
-            np.empty(n, np.int64), np.empty(n + 8), np.empty(n + 8), np.empty(n + 8),
+            np.empty(n, np.int64), np.empty(n + 8), np.empty(n + 8), np.empty(n),
             np.empty(n, np.int64), np.empty(9, np.int64),
             np.empty(9, np.int64), np.empty(9), np.empty(9), np.empty(n, np.int64),
-            np.empty(n), np.empty(n), np.empty(n + 8, np.int64), np.empty(n + 8))  # fmt: skip
+            np.empty(n), np.empty(n), np.empty(n + 8))  # fmt: skip
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _nearest(mj, md2, c, keep, rank, below):
+def _nearest(mj, md2, c, keep, rank):
     """The ``keep`` smallest of messages ``0 .. c - 1`` by ``(md2, mj)``, in that order.
 
     Writes their indices into ``rank[:keep]`` (``keep < c``; ``rank[keep]``
     gets the rest). Each message's rank is counted, by distance alone and
     branch-free (branch mispredictions, not comparisons, are what a
-    selection of 7 of about 15 costs): ``below[e]``, the messages closer
-    than message ``e``, for all ``e`` at once, one message ``f`` at a time,
-    in a loop over ``e`` that vectorises (``md2`` is padded with inf to whole
-    vectors; ``md2`` and ``below`` need room for ``c + 7``). When two
-    distances are equal (the ranks then do not add up to 0 + 1 + ... +
-    (c - 1)) they are counted again with the labels as tie-break. Many
-    messages and few kept (c > 64 and c > 8 keep: a dense clump): a
-    selection sort of the indices instead, O(keep c) rather than O(c^2).
-    Labels are distinct, so the order is total and the result is the full
-    sort's first ``keep``.
+    selection of 7 of about 15 costs); when two distances are equal (the
+    ranks then do not add up to 0 + 1 + ... + (c - 1)) they are counted
+    again with the labels as tie-break. Many messages and few kept (c > 64
+    and c > 8 keep: a dense clump): a selection sort of the indices instead,
+    O(keep c) rather than O(c^2). Labels are distinct, so the order is total
+    and the result is the full sort's first ``keep``. (Counting for all
+    messages at once, in a loop over them that vectorises, was slower: 90
+    against 70 ns for about 13 messages.)
     """
     if c > 64 and c > 8 * keep:
         for e in range(c):
@@ -565,28 +563,24 @@ def _nearest(mj, md2, c, keep, rank, below):
                     best = e
             rank[t], rank[best] = rank[best], rank[t]
         return
-    c8 = (c + 7) // 8 * 8
-    for e in range(c, c8):
-        md2[e] = math.inf
-    below[:c8] = 0
-    for f in range(c):
-        df = md2[f]
-        for e in range(c8):
-            below[e] += 1 if df < md2[e] else 0
     total = 0
     for e in range(c):
-        total += below[e]
-        rank[min(below[e], keep)] = e
+        de = md2[e]
+        below = 0
+        for f in range(c):
+            below += 1 if md2[f] < de else 0
+        total += below
+        rank[min(below, keep)] = e
     if total == c * (c - 1) // 2:
         return
     for e in range(c):
         de = md2[e]
         je = mj[e]
-        ahead = 0
+        below = 0
         for f in range(c):
             df = md2[f]
-            ahead += 1 if (df < de) | ((df == de) & (mj[f] < je)) else 0
-        rank[min(ahead, keep)] = e
+            below += 1 if (df < de) | ((df == de) & (mj[f] < je)) else 0
+        rank[min(below, keep)] = e
 
 
 @njit(cache=True, nogil=True)
