@@ -90,8 +90,13 @@ def check_pass(x, y, theta, weights, box, safety=0.1, gone=()):
         err = np.abs(out[row] - want[row]) / (1e-300 + scale[row])
         assert err.max() <= 1e-13, (row, err.max())
     assert best2 == pytest.approx(want2, rel=1e-12)
-    # A flight's best so far below every pair: no closest search, best2 unchanged.
-    assert flocking.all_sums(*args, 0.0, out) == 0.0
+    # A flight's best so far below every pair: no closest search, best2 unchanged; or
+    # between: lowered to the closest pair. The statistics are the same either way (with
+    # a best so far, most drones take them without a pass of their own).
+    for best in (0.0, 1.5 * want2 if want2 < math.inf else 0.5):
+        again = np.full_like(out, np.nan)
+        assert flocking.all_sums(*args, best, again) == min(best, best2)
+        assert np.array_equal(again, out)
     # The radio's pass: the same statistics alone.
     stats = np.full_like(out, np.nan)
     assert flocking.all_sums(*args, math.inf, stats, True) == best2

@@ -211,7 +211,7 @@ def synchronous_sums(s, wu, wv, w, box, radius, grid, start, brute, sums):
         return
     # A band holds each of its (distinct) rows once, and its two image
     # columns at most once more.
-    size = 2 * n + 2 * PAD
+    size = 2 * n + 2 * PAD + 8  # (fill_band writes 8 entries at a time)
     bx = np.empty(size)
     by = np.empty(size)
     bu = np.empty(size)

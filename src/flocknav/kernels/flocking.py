@@ -4,9 +4,11 @@
 ``FLOCKING`` velocity). On the engine's sorted layout, each row of cells is
 copied with its two neighbour rows into one band ordered by column, and a
 drone's candidates are then one contiguous range of the band, summed by a
-loop that vectorises: every pair term in one pass (alignment, repulsion,
-attraction, and the pair statistics: drones closer than the safety distance,
-at the same point, and the closest pair within reach).
+loop that vectorises: alignment, repulsion and attraction in one pass, which
+also tells whether any candidate but the drone itself could count in the pair
+statistics (drones closer than the safety distance, at the same point, and
+the closest pair within reach); only then are those taken, in a pass of
+their own.
 
 With real-world conditions on (docs/realworld.md): the pairs of a live and
 a failed drone closer than the safety distance (:func:`wreck_pairs`), and the
@@ -57,21 +59,24 @@ NSUM = 6
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
-def _flight_sums(bx, by, bu, bv, t0, t8, xi, yi, ra2, forces, reach2, s2, best2, out, p):
-    """Every term of eq. 16-17 for the drone at ``(xi, yi)`` over candidates ``b*[t0:t8]``.
+def _flight_sums(bx, by, bu, bv, t0, t8, xi, yi, ra2, forces, rare2, out, p):
+    """Eq. 16-17 for the drone at ``(xi, yi)`` over candidates ``b*[t0:t8]``.
 
-    Writes column ``p`` of ``out`` (rows ``SA`` ... ``ZERO``). ``bu, bv``
+    Writes column ``p`` of ``out`` (rows ``SA`` ... ``FY``). ``bu, bv``
     are the candidates' weighted unit headings; ``forces`` is ``(r_rep,
     r_att, c_rep / r_rep, c_att / (r_att - r_rep))``, so that repulsion
     (d <= r_rep) and attraction (r_rep < d <= r_att) share one factor,
     ``(r_rep - d) / d`` times the constant of the range. Only the order of
     summation is relaxed (so that the loop vectorises); every range test is
     exact, and a candidate at distance 0 (the drone itself, or one at the
-    same point) adds to no term. The closest candidate within reach is looked
-    for (a minimum does not vectorise, so :func:`all_sums` does it, with
-    :func:`_closest`) only when one is closer than ``best2``, the smallest
-    squared pair distance of the flight so far: returns how many are (> 0:
-    look).
+    same point) adds to no term.
+
+    Returns how many candidates have ``d^2 <= rare2``, a bound above every
+    distance the pair statistics count (:func:`_rare_bound`). A count of 1
+    is the drone itself alone: its statistics are then known without a pass
+    (:func:`all_sums`); otherwise :func:`_pair_stats` takes them. The
+    statistics' own five compares and three sums cost a quarter of the pass
+    (measured 2026-12-24, AMD EPYC), this count one compare and one sum.
 
     The candidates come as a range of whole buffers, not as slices, and this
     function calls no other: numba counts the references of a slice made for
@@ -85,9 +90,7 @@ def _flight_sums(bx, by, bu, bv, t0, t8, xi, yi, ra2, forces, reach2, s2, best2,
     ca = 0.0
     fx = 0.0
     fy = 0.0
-    close = 0.0
-    zero = 0.0
-    closer = 0.0
+    rare = 0.0
     u0 = np.uint64(t0)
     for k in range(t8 - t0):
         t = u0 + np.uint64(k)
@@ -103,23 +106,33 @@ def _flight_sums(bx, by, bu, bv, t0, t8, xi, yi, ra2, forces, reach2, s2, best2,
         w = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
         fx += w * dx if inside else 0.0  # (the select after the product: pads are at inf)
         fy += w * dy if inside else 0.0
-        close += 1.0 if d2 < s2 else 0.0
-        zero += 1.0 if d2 == 0.0 else 0.0
-        closer += 1.0 if seen & (d2 <= reach2) & (d2 < best2) else 0.0
+        rare += 1.0 if d2 <= rare2 else 0.0
     out[SA, p] = sa
     out[CA, p] = ca
     out[FX, p] = fx
     out[FY, p] = fy
-    out[CLOSE, p] = close
-    out[ZERO, p] = zero
-    return closer
+    return rare
+
+
+@njit(cache=True, nogil=True)
+def _rare_bound(reach2, s2, best2):
+    """The largest d^2 below every one the pair statistics count, at ``0`` or above.
+
+    A candidate counts in :func:`_pair_stats` when ``d^2 < s2``, ``d^2 == 0``,
+    or ``d^2 <= reach2`` and ``d^2 < best2``: all are ``d^2 < q`` for
+    ``q = max(s2, min(best2, next(reach2)))`` (next: the float after), that
+    is ``d^2 <= `` the float before q (0 where q is 0).
+    """
+    q = max(s2, min(best2, np.nextafter(reach2, np.inf)))
+    return np.nextafter(q, 0.0) if q > 0.0 else 0.0
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath={"reassoc"})
 def _pair_stats(bx, by, t0, t8, xi, yi, reach2, s2, best2, out, p):
-    """The pair statistics of :func:`_flight_sums` alone (rows ``CLOSE, ZERO``; returns how
-    many candidates within reach are closer than ``best2``). Its sums are of 0 and 1, exact
-    in any order, so the loop may be vectorised (``reassoc``)."""
+    """The pair statistics of a drone's candidates (rows ``CLOSE, ZERO``: those closer than
+    ``safety`` and at distance 0, the drone itself included; returns how many within reach
+    are closer than ``best2``). Its sums are of 0 and 1, exact in any order, so the loop may
+    be vectorised (``reassoc``)."""
     close = 0.0
     zero = 0.0
     closer = 0.0
@@ -173,16 +186,25 @@ def _closest(bx, by, t0, t8, xi, yi, reach2):
 @njit(cache=True, nogil=True)
 def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, out,
              stats_only=False):  # fmt: skip
-    """:func:`_flight_sums` of every drone: band by band, or over all drones when ``brute``.
+    """:func:`_flight_sums` and the pair statistics of every drone: band by band, or over all
+    drones when ``brute``.
 
-    ``stats_only``: the pair statistics alone (:func:`_pair_stats`; rows
-    ``SA ... FY`` of ``out`` untouched, ``wu, wv`` unread: the radio's sums
-    come from the messages). Returns ``best2`` lowered to the smallest
-    squared pair distance within reach seen.
+    The statistics (rows ``CLOSE, ZERO``, and the closest pair) come from
+    :func:`_pair_stats` only for a drone with a candidate other than itself
+    that they could count (:func:`_flight_sums`' count of those below
+    :func:`_rare_bound` is not 1): for the others they are the drone itself
+    alone (closer than ``safety`` when ``s2 > 0``, at distance 0, no closer
+    pair), the same numbers without the pass. ``stats_only``: the pair
+    statistics alone (:func:`_pair_stats`; rows ``SA ... FY`` of ``out``
+    untouched, ``wu, wv`` unread: the radio's sums come from the messages).
+    Returns ``best2`` lowered to the smallest squared pair distance within
+    reach seen.
     """
     n = s.shape[1]
     x = s[X]
     y = s[Y]
+    self_close = 1.0 if s2 > 0.0 else 0.0  # (d^2 = 0 < s2: each drone counts itself)
+    rare2 = _rare_bound(reach2, s2, best2)
     if brute:  # a periodic box too small for cells: every drone at its minimum image
         bx = np.empty(n)
         by = np.empty(n)
@@ -190,16 +212,20 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
             for q in range(n):  # the image of q nearest p, as the bands shift them
                 bx[q] = x[q] + (minimum_image(x[q] - x[p], box) - (x[q] - x[p]))
                 by[q] = y[q] + (minimum_image(y[q] - y[p], box) - (y[q] - y[p]))
-            if stats_only:
-                closer = _pair_stats(bx, by, 0, n, x[p], y[p], reach2, s2, best2, out, p)
-            else:
-                closer = _flight_sums(bx, by, wu, wv, 0, n, x[p], y[p], ra2, forces, reach2, s2,
-                                      best2, out, p)  # fmt: skip
+            rare = 0.0
+            if not stats_only:
+                rare = _flight_sums(bx, by, wu, wv, 0, n, x[p], y[p], ra2, forces, rare2, out, p)
+            if rare == 1.0 and math.isfinite(x[p]) and math.isfinite(y[p]):  # itself alone
+                out[CLOSE, p] = self_close
+                out[ZERO, p] = 1.0
+                continue
+            closer = _pair_stats(bx, by, 0, n, x[p], y[p], reach2, s2, best2, out, p)
             if closer > 0.0:
                 best2 = min(best2, _closest(bx, by, 0, n, x[p], y[p], reach2))
+                rare2 = _rare_bound(reach2, s2, best2)
         return best2
     mx, my = grid[0], grid[1]
-    size = 2 * n + 2 * PAD
+    size = 2 * n + 2 * PAD + 8  # (fill_band writes 8 entries at a time)
     bx = np.empty(size)
     by = np.empty(size)
     bu = np.empty(size)
@@ -214,13 +240,18 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
             t0 = col[cx]
             t8 = t0 + (col[cx + 3] - t0 + 7) // 8 * 8  # the extra entries are never in reach
             for p in range(start[cy * mx + cx], start[cy * mx + cx + 1]):
-                if stats_only:
-                    closer = _pair_stats(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
-                else:
-                    closer = _flight_sums(bx, by, bu, bv, t0, t8, x[p], y[p], ra2, forces,
-                                          reach2, s2, best2, out, p)  # fmt: skip
+                rare = 0.0
+                if not stats_only:
+                    rare = _flight_sums(bx, by, bu, bv, t0, t8, x[p], y[p], ra2, forces, rare2,
+                                        out, p)  # fmt: skip
+                if rare == 1.0 and math.isfinite(x[p]) and math.isfinite(y[p]):  # itself alone
+                    out[CLOSE, p] = self_close
+                    out[ZERO, p] = 1.0
+                    continue
+                closer = _pair_stats(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
                 if closer > 0.0:
                     best2 = min(best2, _closest(bx, by, t0, t8, x[p], y[p], reach2))
+                    rare2 = _rare_bound(reach2, s2, best2)
     return best2
 
 

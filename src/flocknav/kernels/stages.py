@@ -15,7 +15,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core.extending import intrinsic
 
 from flocknav.kernels.grid import block_runs, cell_index, minimum_image, wrap_cell
 
@@ -56,7 +58,9 @@ def resort(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
     column i. The cell side's reciprocal is multiplied instead of divided by:
     a drone within rounding of a cell edge may then land in the cell next to
     :func:`~flocknav.kernels.grid.cell_index`'s, which the cells' 1e-9 margin
-    absorbs: drones within the radius stay in adjacent cells.
+    absorbs: drones within the radius stay in adjacent cells. The cells are
+    found in a loop of their own, which vectorises, and counted after (~8 %
+    of the sort, measured 2026-12-24).
     """
     mx, my, h, x0, y0 = grid
     n = s.shape[1]
@@ -68,9 +72,9 @@ def resort(s, alpha, ids, grid, cell, start, s_to, alpha_to, ids_to):
     for i in range(n):
         cx = min(max(int((x[i] - x0) * inv_h), 0), mx - 1)
         cy = min(max(int((y[i] - y0) * inv_h), 0), my - 1)
-        c = cy * mx + cx
-        cell[i] = c
-        start[c + 1] += 1
+        cell[i] = cy * mx + cx
+    for i in range(n):
+        start[cell[i] + 1] += 1
     place_by_cell(s, alpha, ids, cell, start, ncell, s_to, alpha_to, ids_to)
 
 
@@ -174,6 +178,38 @@ def layers(s, alpha, layer, box, radius, hops, grid, start, brute, runs, queue):
 PAD = 8  # far-away weightless entries after a band: the sums may read up to 7 past a block
 
 
+@intrinsic
+def _copy8(typingctx, dst, d, src, q, shift):
+    """``dst[d:d + 8] = src[q:q + 8] (+ shift)``: one vector load and store (unchecked).
+
+    ``shift`` a float: added to each entry (the IEEE addition of a scalar
+    loop); None: a plain copy. Both arrays are float64, one-dimensional and
+    contiguous (refused otherwise), and must hold the 8 entries.
+    """
+    for a in (dst, src):
+        if not (isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"
+                and a.dtype == types.float64):  # fmt: skip
+            return None
+    add = not isinstance(shift, types.NoneType)
+
+    def codegen(context, builder, signature, args):
+        v8 = ir.VectorType(ir.DoubleType(), 8)
+
+        def at(k, index):
+            a = context.make_array(signature.args[k])(context, builder, args[k])
+            return builder.bitcast(builder.gep(a.data, [index]), v8.as_pointer())
+
+        v = builder.load(at(2, args[3]), align=8)
+        if add:
+            one = builder.insert_element(ir.Constant(v8, ir.Undefined), args[4], ir.IntType(32)(0))
+            zeros = ir.Constant(ir.VectorType(ir.IntType(32), 8), [0] * 8)
+            v = builder.fadd(v, builder.shuffle_vector(one, one, zeros))
+        builder.store(v, at(0, args[1]), align=8)
+        return context.get_dummy_value()
+
+    return types.none(dst, d, src, q, shift), codegen
+
+
 @njit(cache=True, nogil=True)
 def fill_band(src, band, cy, grid, box, start, col):
     """Copy the drones of rows cy - 1, cy, cy + 1, shifted next to row cy, into ``band``.
@@ -186,7 +222,15 @@ def fill_band(src, band, cy, grid, box, start, col):
     block of cell ``(cx, cy)`` is the one contiguous range
     ``col[cx]:col[cx + 3]``. Each drone is copied into 3 bands, instead of
     into the 9 blocks around it. ``PAD`` far-away weightless entries follow
-    the band.
+    the band, whose buffers must hold 7 entries more than it and its pads
+    (the copy writes 8 entries at a time).
+
+    A cell of at most 8 drones (the most common by far: ~4.7 at the paper's
+    density) is copied as one vector of 8 entries per buffer (:func:`_copy8`),
+    the entries past its drones overwritten by the next cell or the pads:
+    without the loop's exit, mispredicted about once a cell (measured
+    2026-12-24, AMD EPYC: ~15 ns a drone before). Larger cells, and those
+    whose 8 entries would pass the end of ``src``, take the loop.
     """
     x, y, wu, wv, w = src
     bx, by, bu, bv, bw = band
@@ -207,6 +251,8 @@ def fill_band(src, band, cy, grid, box, start, col):
     # alias checks; ~25 % faster.)
     one = np.uint64(1)
     nb = np.uint64(0)
+    n = np.uint64(x.shape[0])
+    eight = np.uint64(8)
     for e in range(mx + 2):  # e - 1 is the column; e = 0 and mx + 1 are the images
         col[e] = nb
         cx, ox = wrap_cell(e - 1, mx, box)
@@ -217,6 +263,15 @@ def fill_band(src, band, cy, grid, box, start, col):
             oy = shift[k]
             q0 = np.uint64(start[c])
             m = np.uint64(start[c + 1]) - q0
+            if m <= eight and q0 + eight <= n:
+                _copy8(bx, nb, x, q0, ox)
+                _copy8(by, nb, y, q0, oy)
+                _copy8(bu, nb, wu, q0, None)
+                _copy8(bv, nb, wv, q0, None)
+                if weighted:
+                    _copy8(bw, nb, w, q0, None)
+                nb += m
+                continue
             if weighted:
                 for j in range(m):
                     bw[nb + j] = w[q0 + j]
