@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from flocknav import AlignmentParams, RunParams, State, neighbours, run_trial, run_trials
+from flocknav import AlignmentParams, RunParams, State, neighbours, run_trial, run_trials, simulate
 from flocknav.cli import app
 from flocknav.kernels.grid import grid_shape
 from flocknav.navigation import FlockingParams, Scenario, run_flights
@@ -916,7 +916,7 @@ def test_ctrl_c_during_the_first_compile_says_what_it_waits_for_and_exits_130(tm
     assert process.returncode == 130, err
     assert "Traceback" not in err and out == ""
     assert err.splitlines() == [
-        "flocknav: stopping once the trials under way have ended (Ctrl-C again: at once)",
+        simulate.STOPPING,
         "flocknav align: stopped by SIGINT; nothing is kept (the trials' table and files are "
         "written when all trials have run)",
     ]

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from flocknav.kernels.grid import block_runs, cell_index, minimum_image, wrap_coordinate
-from flocknav.kernels.stages import PAD, TH, U, V, X, Y, fill_band, turn, wrap_angle
+from flocknav.kernels.stages import TH, U, V, X, Y, band_size, fill_band, turn, wrap_angle
 
 # Noise models (docs/physics.md).
 ANGULAR = 0
@@ -209,9 +209,7 @@ def synchronous_sums(s, wu, wv, w, box, radius, grid, start, brute, sums):
         for p in range(n):
             _brute_sums(x, y, wu, wv, w, p, box, r2, nu, nv, nw)
         return
-    # A band holds each of its (distinct) rows once, and its two image
-    # columns at most once more.
-    size = 2 * n + 2 * PAD + 8  # (fill_band writes 8 entries at a time)
+    size = band_size(n)
     bx = np.empty(size)
     by = np.empty(size)
     bu = np.empty(size)

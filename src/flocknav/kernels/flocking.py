@@ -26,7 +26,7 @@ from numba import njit
 
 from flocknav.kernels.grid import block_runs, cell_index, minimum_image
 from flocknav.kernels.obstacles import point_segment
-from flocknav.kernels.stages import PAD, X, Y, fill_band
+from flocknav.kernels.stages import X, Y, band_size, fill_band
 
 
 @njit(cache=True, nogil=True)
@@ -183,6 +183,28 @@ def _closest(bx, by, t0, t8, xi, yi, reach2):
     return min(min(m0, m1), min(m2, m3))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _drone_stats(bx, by, t0, t8, xi, yi, rare, reach2, s2, best2, rare2, out, p):
+    """Drone ``p``'s pair statistics (rows ``CLOSE, ZERO`` of ``out``) over candidates
+    ``b*[t0:t8]``, given ``rare``, how many of them are at ``d^2 <= rare2`` (0: not
+    counted); returns ``(best2, rare2)``, lowered when it has a closer pair within reach.
+
+    A count of 1 is the drone itself alone below the bound: closer than ``safety`` when
+    ``s2 > 0`` (d^2 = 0 < s2), at distance 0, no closer pair, without a pass. Otherwise,
+    or at a position that is not finite (a failed drone moved out of the way), the pass
+    of :func:`_pair_stats`, and :func:`_closest` when a candidate beats ``best2``.
+    (Inlined into :func:`all_sums`' loops: a call would count the buffers' references.)
+    """
+    if rare == 1.0 and math.isfinite(xi) and math.isfinite(yi):  # itself alone
+        out[CLOSE, p] = 1.0 if s2 > 0.0 else 0.0
+        out[ZERO, p] = 1.0
+        return best2, rare2
+    if _pair_stats(bx, by, t0, t8, xi, yi, reach2, s2, best2, out, p) > 0.0:
+        best2 = min(best2, _closest(bx, by, t0, t8, xi, yi, reach2))
+        rare2 = _rare_bound(reach2, s2, best2)
+    return best2, rare2
+
+
 @njit(cache=True, nogil=True)
 def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, out,
              stats_only=False):  # fmt: skip
@@ -203,7 +225,6 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
     n = s.shape[1]
     x = s[X]
     y = s[Y]
-    self_close = 1.0 if s2 > 0.0 else 0.0  # (d^2 = 0 < s2: each drone counts itself)
     rare2 = _rare_bound(reach2, s2, best2)
     if brute:  # a periodic box too small for cells: every drone at its minimum image
         bx = np.empty(n)
@@ -215,17 +236,11 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
             rare = 0.0
             if not stats_only:
                 rare = _flight_sums(bx, by, wu, wv, 0, n, x[p], y[p], ra2, forces, rare2, out, p)
-            if rare == 1.0 and math.isfinite(x[p]) and math.isfinite(y[p]):  # itself alone
-                out[CLOSE, p] = self_close
-                out[ZERO, p] = 1.0
-                continue
-            closer = _pair_stats(bx, by, 0, n, x[p], y[p], reach2, s2, best2, out, p)
-            if closer > 0.0:
-                best2 = min(best2, _closest(bx, by, 0, n, x[p], y[p], reach2))
-                rare2 = _rare_bound(reach2, s2, best2)
+            best2, rare2 = _drone_stats(bx, by, 0, n, x[p], y[p], rare, reach2, s2, best2, rare2,
+                                        out, p)  # fmt: skip
         return best2
     mx, my = grid[0], grid[1]
-    size = 2 * n + 2 * PAD + 8  # (fill_band writes 8 entries at a time)
+    size = band_size(n)
     bx = np.empty(size)
     by = np.empty(size)
     bu = np.empty(size)
@@ -244,14 +259,8 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
                 if not stats_only:
                     rare = _flight_sums(bx, by, bu, bv, t0, t8, x[p], y[p], ra2, forces, rare2,
                                         out, p)  # fmt: skip
-                if rare == 1.0 and math.isfinite(x[p]) and math.isfinite(y[p]):  # itself alone
-                    out[CLOSE, p] = self_close
-                    out[ZERO, p] = 1.0
-                    continue
-                closer = _pair_stats(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
-                if closer > 0.0:
-                    best2 = min(best2, _closest(bx, by, t0, t8, x[p], y[p], reach2))
-                    rare2 = _rare_bound(reach2, s2, best2)
+                best2, rare2 = _drone_stats(bx, by, t0, t8, x[p], y[p], rare, reach2, s2, best2,
+                                            rare2, out, p)  # fmt: skip
     return best2
 
 

@@ -33,7 +33,7 @@ from flocknav.kernels.flocking import (
     all_sums,
 )
 from flocknav.kernels.grid import block_runs, cell_index, grid_shape, minimum_image, wrap_cell
-from flocknav.kernels.stages import PAD, X, Y, turn
+from flocknav.kernels.stages import PAD, X, Y, band_size, turn
 
 # The receiver loop calls no function that takes an array unless it is inlined
 # (numba's IR inlining, inline="always"): each array passed to a compiled call
@@ -651,9 +651,9 @@ def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
     y = s[Y]
     mx, my = grid[0], grid[1]
     bx, by, col = band
-    if bx.shape[0] < 2 * n + 2 * PAD:  # (as all_sums': 3 rows of cells and their images)
-        bx = np.empty(2 * n + 2 * PAD)
-        by = np.empty(2 * n + 2 * PAD)
+    if bx.shape[0] < band_size(n):  # (as all_sums': 3 rows of cells and their images)
+        bx = np.empty(band_size(n))
+        by = np.empty(band_size(n))
     if col.shape[0] < mx + 3:
         col = np.empty(mx + 3, np.int64)
     rows = np.empty(3, np.int64)
@@ -700,4 +700,4 @@ def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
 @njit(cache=True, nogil=True)
 def stats_band(n):
     """The scratch space of :func:`pair_stats` for ``n`` drones."""
-    return np.empty(2 * n + 2 * PAD), np.empty(2 * n + 2 * PAD), np.empty(4, np.int64)
+    return np.empty(band_size(n)), np.empty(band_size(n)), np.empty(4, np.int64)

@@ -178,6 +178,14 @@ def layers(s, alpha, layer, box, radius, hops, grid, start, brute, runs, queue):
 PAD = 8  # far-away weightless entries after a band: the sums may read up to 7 past a block
 
 
+@njit(cache=True, nogil=True)
+def band_size(n):
+    """The entries a band buffer of ``n`` drones needs: each of its (distinct) rows once,
+    its two image columns at most once more, the ``PAD`` pads, and the 7 more that
+    :func:`fill_band`'s 8-wide copies may write past its last drone."""
+    return 2 * n + 2 * PAD + 8
+
+
 @intrinsic
 def _copy8(typingctx, dst, d, src, q, shift):
     """``dst[d:d + 8] = src[q:q + 8] (+ shift)``: one vector load and store (unchecked).
