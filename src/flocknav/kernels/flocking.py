@@ -183,28 +183,6 @@ def _closest(bx, by, t0, t8, xi, yi, reach2):
     return min(min(m0, m1), min(m2, m3))
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _drone_stats(bx, by, t0, t8, xi, yi, rare, reach2, s2, best2, rare2, out, p):
-    """Drone ``p``'s pair statistics (rows ``CLOSE, ZERO`` of ``out``) over candidates
-    ``b*[t0:t8]``, given ``rare``, how many of them are at ``d^2 <= rare2`` (0: not
-    counted); returns ``(best2, rare2)``, lowered when it has a closer pair within reach.
-
-    A count of 1 is the drone itself alone below the bound: closer than ``safety`` when
-    ``s2 > 0`` (d^2 = 0 < s2), at distance 0, no closer pair, without a pass. Otherwise,
-    or at a position that is not finite (a failed drone moved out of the way), the pass
-    of :func:`_pair_stats`, and :func:`_closest` when a candidate beats ``best2``.
-    (Inlined into :func:`all_sums`' loops: a call would count the buffers' references.)
-    """
-    if rare == 1.0 and math.isfinite(xi) and math.isfinite(yi):  # itself alone
-        out[CLOSE, p] = 1.0 if s2 > 0.0 else 0.0
-        out[ZERO, p] = 1.0
-        return best2, rare2
-    if _pair_stats(bx, by, t0, t8, xi, yi, reach2, s2, best2, out, p) > 0.0:
-        best2 = min(best2, _closest(bx, by, t0, t8, xi, yi, reach2))
-        rare2 = _rare_bound(reach2, s2, best2)
-    return best2, rare2
-
-
 @njit(cache=True, nogil=True)
 def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2, out,
              stats_only=False):  # fmt: skip
@@ -225,6 +203,7 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
     n = s.shape[1]
     x = s[X]
     y = s[Y]
+    self_close = 1.0 if s2 > 0.0 else 0.0  # (d^2 = 0 < s2: each drone counts itself)
     rare2 = _rare_bound(reach2, s2, best2)
     if brute:  # a periodic box too small for cells: every drone at its minimum image
         bx = np.empty(n)
@@ -236,8 +215,16 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
             rare = 0.0
             if not stats_only:
                 rare = _flight_sums(bx, by, wu, wv, 0, n, x[p], y[p], ra2, forces, rare2, out, p)
-            best2, rare2 = _drone_stats(bx, by, 0, n, x[p], y[p], rare, reach2, s2, best2, rare2,
-                                        out, p)  # fmt: skip
+            # (The statistics after the pass, the same in both loops: written out in each,
+            # since a shared inlined function made flights 24 % slower, measured.)
+            if rare == 1.0 and math.isfinite(x[p]) and math.isfinite(y[p]):  # itself alone
+                out[CLOSE, p] = self_close
+                out[ZERO, p] = 1.0
+                continue
+            closer = _pair_stats(bx, by, 0, n, x[p], y[p], reach2, s2, best2, out, p)
+            if closer > 0.0:
+                best2 = min(best2, _closest(bx, by, 0, n, x[p], y[p], reach2))
+                rare2 = _rare_bound(reach2, s2, best2)
         return best2
     mx, my = grid[0], grid[1]
     size = band_size(n)
@@ -259,8 +246,14 @@ def all_sums(s, wu, wv, box, grid, start, brute, ra2, forces, reach2, s2, best2,
                 if not stats_only:
                     rare = _flight_sums(bx, by, bu, bv, t0, t8, x[p], y[p], ra2, forces, rare2,
                                         out, p)  # fmt: skip
-                best2, rare2 = _drone_stats(bx, by, t0, t8, x[p], y[p], rare, reach2, s2, best2,
-                                            rare2, out, p)  # fmt: skip
+                if rare == 1.0 and math.isfinite(x[p]) and math.isfinite(y[p]):  # itself alone
+                    out[CLOSE, p] = self_close
+                    out[ZERO, p] = 1.0
+                    continue
+                closer = _pair_stats(bx, by, t0, t8, x[p], y[p], reach2, s2, best2, out, p)
+                if closer > 0.0:
+                    best2 = min(best2, _closest(bx, by, t0, t8, x[p], y[p], reach2))
+                    rare2 = _rare_bound(reach2, s2, best2)
     return best2
 
 
