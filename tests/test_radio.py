@@ -456,17 +456,25 @@ def test_the_lattice_case_has_ties_and_messages_at_the_range():
     assert ties > 10
 
 
-@pytest.mark.parametrize("seed", range(40))
-def test_nearest_is_the_full_sorts_first_k(seed):
+# Each of _nearest's ways: (c, keep) ranges of the count of all, of the messages within the
+# first 16's keep-th distance, the selection sort, and the count of all with many kept.
+NEAREST_WAYS = {"count": ((2, 24), (1, 23)), "first 16": ((25, 300), (1, 16)),
+                "selection": ((136, 300), (17, 37)), "many kept": ((25, 64), (17, 63))}  # fmt: skip
+
+
+@pytest.mark.parametrize("way", NEAREST_WAYS)
+@pytest.mark.parametrize("seed", range(12))
+def test_nearest_is_the_full_sorts_first_k(way, seed):
     """The nearest K of c messages by (distance, label): the sort's first K, in that order."""
     rng = np.random.default_rng(seed)
-    c = int(rng.integers(2, 80 if seed % 4 else 300))  # (and the selection sort of many)
-    keep = int(rng.integers(1, c if seed % 8 else min(c, 5)))
-    levels = int(rng.integers(1, 2 * c))  # (few levels: many equal distances)
+    (c_lo, c_hi), (k_lo, k_hi) = NEAREST_WAYS[way]
+    c = int(rng.integers(c_lo, c_hi + 1))
+    keep = int(rng.integers(k_lo, min(k_hi, c - 1, c // 8 if way == "selection" else c) + 1))
+    levels = int(rng.integers(1, 2 * c)) if seed % 2 else 10**9  # (few: many equal distances)
     md2 = rng.integers(1, levels + 1, c) / levels
     mj = rng.permutation(10 * c)[:c]
     rank = np.full(c, -1)
-    kradio._nearest(mj, md2, c, keep, rank)
+    kradio._nearest(mj, md2, c, keep, rank, np.empty(c, np.int64), np.empty(c + 8))
     want = sorted(range(c), key=lambda e: (md2[e], mj[e]))[:keep]
     assert list(rank[:keep]) == want
 

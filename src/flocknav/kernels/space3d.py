@@ -1346,7 +1346,8 @@ def radio_work3(n):
     return (np.empty(n, np.int64), np.empty(2, np.int64), np.empty(n, np.int64),
             np.empty((3, n)), np.empty(n, np.int64), np.empty((3, n)), np.empty(n, np.int64),
             np.empty((4, n)), np.empty(n, np.int64), np.empty(n), np.empty(27, np.int64),
-            np.empty(27, np.int64), np.empty((27, 3)))  # fmt: skip
+            np.empty(27, np.int64), np.empty((27, 3)), np.empty(n, np.int64),
+            np.empty(n + 8))  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -1376,7 +1377,7 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
     rpos, rhead, rok, rcode = ring
     p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = settings
     off, nj, nd = csr
-    order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh = work
+    order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel, sd2 = work
     n = s.shape[1]
     hops = rcode.shape[1]
     masked = gone.shape[0] > 0
@@ -1528,7 +1529,7 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
         keep = c
         if max_nb > 0 and c > max_nb:  # the nearest K, by (distance, label), in that order
             keep = max_nb
-            _nearest(mj, md[3], c, keep, rank)
+            _nearest(mj, md[3], c, keep, rank, sel, sd2)
         else:
             for e in range(c):
                 rank[e] = e
@@ -1572,7 +1573,7 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
                 if nd[3, e] <= r2:
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
-    work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh)
+    work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel, sd2)
     return (off, nj, nd), work, delivered, lost, n_alpha
 
 
