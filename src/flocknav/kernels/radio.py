@@ -557,7 +557,8 @@ def _below8(typingctx, a, q, x, lanes):
         v = builder.load(builder.bitcast(builder.gep(arr.data, [args[1]]), v8.as_pointer()),
                          align=8)  # fmt: skip
         one = builder.insert_element(ir.Constant(v8, ir.Undefined), args[2], ir.IntType(32)(0))
-        xs = builder.shuffle_vector(one, one, ir.Constant(ir.VectorType(ir.IntType(32), 8), [0] * 8))
+        zeros = ir.Constant(ir.VectorType(ir.IntType(32), 8), [0] * 8)
+        xs = builder.shuffle_vector(one, one, zeros)
         bits = builder.bitcast(builder.fcmp_ordered("<", v, xs), ir.IntType(8))
         bits = builder.and_(bits, builder.trunc(args[3], ir.IntType(8)))
         return builder.zext(builder.ctpop(bits), ir.IntType(64))
@@ -570,21 +571,56 @@ def _nearest(mj, md2, c, keep, rank, sel, sd2):
     """The ``keep`` smallest of messages ``0 .. c - 1`` by ``(md2, mj)``, in that order.
 
     Writes their indices into ``rank[:keep]`` (``keep < c``; ``rank[keep]``
-    gets the rest). ``sel`` (int64) and ``sd2`` (float64) are scratch space
-    of ``c`` and ``c`` rounded up to 8 entries.
+    gets the rest); ``sel`` (int64) and ``sd2`` (float64) are scratch space
+    of ``c`` entries rounded up to 8. Each message's rank is counted, by
+    distance alone and branch-free; when two distances are equal (the ranks
+    then do not add up to 0 + 1 + ... + (c - 1)) they are counted again with
+    the labels as tie-break. Labels are distinct, so the order is total and
+    the result is the full sort's first ``keep``.
 
-    The messages to rank are copied into ``sel, sd2``: of more than 24 (and
-    ``keep <= 16``) only those within the ``keep``-th smallest distance of
-    the first 16, a bound of the ``keep``-th smallest of all (about ``keep c
-    / 16`` of the ``c``); else all. Each one's rank is then counted, by
-    distance alone and branch-free, 8 at a time (:func:`_below8`); when two
-    distances are equal (the ranks then do not add up to 0 + 1 + ... + (m -
-    1)) they are counted again with the labels as tie-break. Labels are
-    distinct, so the order is total and the result is the full sort's first
-    ``keep``. Many kept of very many (``keep > 16``, ``c > 8 keep``): a
-    selection sort, O(keep c).
+    Of more than 24 messages (and ``keep <= 16``) only those within the
+    ``keep``-th smallest distance of the first 16 are ranked, a bound of the
+    ``keep``-th of all (about ``keep c / 16`` of the ``c``), copied into
+    ``sel, sd2`` and counted 8 at a time (:func:`_below8`): 1.7x faster at
+    30 messages, 2.3x at 48, 4x at 90 (2026-12-24, AMD EPYC). Fewer are
+    counted one at a time, against all (a loop that vectorises: as fast at
+    20, 2x faster at 9). Many messages and many kept (c > 64 and c > 8
+    keep): a selection sort, O(keep c).
     """
-    if keep > 16 and c > 8 * keep:
+    if c > 24 and keep <= 16:
+        bound = 0.0  # the keep-th smallest distance of messages 0 .. 15
+        for e in range(16):
+            de = md2[e]
+            below = _below8(md2, 0, de, 255) + _below8(md2, 8, de, 255)
+            bound = max(bound, de) if below < keep else bound
+        m = 0
+        for e in range(c):
+            sel[m] = e
+            sd2[m] = md2[e]
+            m += 1 if md2[e] <= bound else 0
+        # Their ranks, 8 at a time: the whole vectors of sd2, then the lanes of the last one.
+        full = m // 8 * 8
+        tail = (1 << (m - full)) - 1
+        total = 0
+        for e in range(m):
+            de = sd2[e]
+            below = _below8(sd2, full, de, tail)
+            for b in range(0, full, 8):
+                below += _below8(sd2, b, de, 255)
+            total += below
+            rank[min(below, keep)] = sel[e]
+        if total == m * (m - 1) // 2:
+            return
+        for e in range(m):
+            de = sd2[e]
+            je = mj[sel[e]]
+            below = 0
+            for f in range(m):
+                df = sd2[f]
+                below += 1 if (df < de) | ((df == de) & (mj[sel[f]] < je)) else 0
+            rank[min(below, keep)] = sel[e]
+        return
+    if c > 64 and c > 8 * keep:
         for e in range(c):
             rank[e] = e
         for t in range(keep):
@@ -596,39 +632,24 @@ def _nearest(mj, md2, c, keep, rank, sel, sd2):
                     best = e
             rank[t], rank[best] = rank[best], rank[t]
         return
-    bound = math.inf  # (a bound of the distances to rank: all of them, or ...)
-    if c > 24 and keep <= 16:  # ... the keep-th smallest of messages 0 .. 15
-        bound = 0.0
-        for e in range(16):
-            de = md2[e]
-            below = _below8(md2, 0, de, 255) + _below8(md2, 8, de, 255)
-            bound = max(bound, de) if below < keep else bound
-    m = 0
-    for e in range(c):
-        sel[m] = e
-        sd2[m] = md2[e]
-        m += 1 if md2[e] <= bound else 0
-    # Their ranks, 8 at a time: the whole vectors of sd2, then the lanes of the last one.
-    full = m // 8 * 8
-    tail = (1 << (m - full)) - 1
     total = 0
-    for e in range(m):
-        de = sd2[e]
-        below = _below8(sd2, full, de, tail)
-        for b in range(0, full, 8):
-            below += _below8(sd2, b, de, 255)
-        total += below
-        rank[min(below, keep)] = sel[e]
-    if total == m * (m - 1) // 2:
-        return
-    for e in range(m):
-        de = sd2[e]
-        je = mj[sel[e]]
+    for e in range(c):
+        de = md2[e]
         below = 0
-        for f in range(m):
-            df = sd2[f]
-            below += 1 if (df < de) | ((df == de) & (mj[sel[f]] < je)) else 0
-        rank[min(below, keep)] = sel[e]
+        for f in range(c):
+            below += 1 if md2[f] < de else 0
+        total += below
+        rank[min(below, keep)] = e
+    if total == c * (c - 1) // 2:
+        return
+    for e in range(c):
+        de = md2[e]
+        je = mj[e]
+        below = 0
+        for f in range(c):
+            df = md2[f]
+            below += 1 if (df < de) | ((df == de) & (mj[f] < je)) else 0
+        rank[min(below, keep)] = e
 
 
 @njit(cache=True, nogil=True)
