@@ -406,6 +406,10 @@ def engine_receive(case, k, src, dst):
 
 RECEIVE = {
     "periodic": {"n": 160, "box": 6.0},
+    "periodic, 10 cells a side (blocks without a shift: plain differences)": {
+        "n": 420,
+        "box": 10.0,
+    },
     "periodic, noise": {"n": 160, "box": 6.0, "sigma_pos": 0.1, "sigma_heading": 0.2},
     "periodic, failed and silent": {"n": 160, "box": 6.0, "failed": 0.2, "silent": 0.3},
     "small periodic box (every sender, minimum image)": {"n": 40, "box": 2.5},

@@ -114,7 +114,9 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     with far-away entries to whole vectors of 8. Without sensing noise each
     receiver then makes one pass over the block that vectorises, 64
     candidates at a time: each candidate's differences by the minimum image
-    (the exact ones: no candidate is shifted), the exact range test and,
+    (the exact ones: no candidate is shifted; in a block without a periodic
+    shift, of 6 cells a side or more, the plain differences, which are
+    those), the exact range test and,
     with loss, every candidate's loss draw, into bits of the messages in
     range and of those that arrive; only the arrived are then visited, in
     order. In brute force, or with sensing noise (:func:`_in_range`; the
@@ -230,6 +232,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     nb8 = 0
     one = np.uint64(1)
     exact = not (brute or noisy_pos)  # (whether the block's pass is the exact test)
+    wrap = box
     for p in range(n):
         if masked and gone[p]:  # a failed drone receives nothing
             off[p + 1] = total
@@ -273,6 +276,14 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                     cby[t] = math.inf
                     cj[t] = -1
                 last = cc
+                # Without a periodic shift in the block (and 6 cells a side or more), no
+                # difference is beyond half the box: the minimum image is the difference.
+                wrap = box
+                if mx >= 6 and my >= 6:
+                    wrap = 0.0
+                    for r in range(nr):
+                        if shx[r] != 0.0 or shy[r] != 0.0:
+                            wrap = box
         # The messages in range, in candidate order: labels mj, squared distances
         # md2, and where their differences (receiver minus sender, the minimum
         # image) are: (mdx[mt[e]], mdy[mt[e]]) (the pass: by candidate; else by
@@ -288,8 +299,8 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                 kept = np.uint64(0)
                 for e in range(min(nb8 - base, 64)):
                     t = u0 + np.uint64(e)
-                    dx = minimum_image(xi - cbx[t], box)
-                    dy = minimum_image(yi - cby[t], box)
+                    dx = minimum_image(xi - cbx[t], wrap)
+                    dy = minimum_image(yi - cby[t], wrap)
                     d2 = dx * dx + dy * dy
                     mdx[t] = dx
                     mdy[t] = dy
