@@ -582,8 +582,8 @@ def _nearest(mj, md2, c, keep, rank, sel, sd2):
     """The ``keep`` smallest of messages ``0 .. c - 1`` by ``(md2, mj)``, in that order.
 
     Writes their indices into ``rank[:keep]`` (``keep < c``; ``rank[keep]``
-    gets the rest); ``sel`` (int64) and ``sd2`` (float64) are scratch space
-    of ``c`` entries rounded up to 8. Each message's rank is counted, by
+    gets the rest); ``sel`` (int64, ``c`` entries) and ``sd2`` (float64, ``c
+    + 8``) are scratch space. Each message's rank is counted, by
     distance alone and branch-free; when two distances are equal (the ranks
     then do not add up to 0 + 1 + ... + (c - 1)) they are counted again with
     the labels as tie-break. Labels are distinct, so the order is total and
