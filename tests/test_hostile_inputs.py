@@ -901,8 +901,14 @@ def test_ctrl_c_during_the_first_compile_says_what_it_waits_for_and_exits_130(tm
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONUNBUFFERED": "1"}
     command = [sys.executable, "-m", "flocknav", "align", "--agents", "20", "--trials", "2",
                "--workers", "2", "--max-steps", "50", "--quiet"]  # fmt: skip
+
+    # (Tests started in the background by a shell ignore SIGINT, and the child would
+    # inherit that and run to its end: it is given Python's default handling.)
+    def default_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)  # fmt: skip
+                               text=True, preexec_fn=default_sigint)  # fmt: skip
     assert process.stderr is not None
     notice = process.stderr.readline()
     assert "compiling the kernels" in notice, notice
