@@ -112,12 +112,18 @@ def sequential_step(x, y, theta, alpha, demanded, box, radius, speed, weights, d
 
 
 def _variant_heading(theta, c, s, w, is_alpha, dem, draw, noise_model, eta):
-    """One drone's new heading angle under a noise model (docs/physics.md), plainly."""
+    """One drone's new heading angle under a noise model (docs/physics.md), plainly, and
+    its condition number: how much a rounding of the sums (relative to their terms) can
+    move it. The angle of a vector v whose components are sums of terms of total size S
+    moves by up to ~S / |v| times their relative rounding."""
+    cond = 1.0
+    if not is_alpha and not (c == 0 and s == 0):
+        cond = max(1.0, w / np.hypot(c, s))  # (terms of size k_j, w = sum k_j)
     if noise_model == "angular":
         if is_alpha:
-            return wrap_angle(dem + draw)
+            return wrap_angle(dem + draw), 1.0
         t = theta if (c == 0 and s == 0) else np.arctan2(s, c)
-        return wrap_angle(t + draw)
+        return wrap_angle(t + draw), cond
     if is_alpha:
         free = np.array([np.cos(dem), np.sin(dem)])
     elif c == 0 and s == 0:
@@ -126,12 +132,13 @@ def _variant_heading(theta, c, s, w, is_alpha, dem, draw, noise_model, eta):
         free = np.array([c, s]) / np.hypot(c, s)
     if noise_model == "vectorial" and not is_alpha:
         m = np.array([c, s]) / w if w > 0 else np.array([np.cos(theta), np.sin(theta)])
+        cond = 1.0
     else:
         m = free
     z = m + eta * np.array([np.cos(draw), np.sin(draw)])
     if z[0] == 0 and z[1] == 0:
         z = free
-    return np.arctan2(z[1], z[0])
+    return np.arctan2(z[1], z[0]), cond * max(1.0, (1.0 + eta) / np.hypot(z[0], z[1]))
 
 
 def variant_sums(x, y, theta, alpha, box, radius, weights, include_self):
@@ -148,21 +155,29 @@ def variant_sums(x, y, theta, alpha, box, radius, weights, include_self):
 
 
 def variant_step(x, y, theta, alpha, dem, box, radius, speed, weights, draws, variant):
-    """One synchronous step of the Vicsek variants: variant = (noise_model, eta, include_self)."""
+    """One synchronous step of the Vicsek variants: variant = (noise_model, eta, include_self).
+
+    Returns ``x, y, theta`` and the largest condition number of a new heading
+    (:func:`_variant_heading`)."""
     noise_model, eta, include_self = variant
     c, s, w = variant_sums(x, y, theta, alpha, box, radius, weights, include_self)
-    new = np.array([
+    out = [
         _variant_heading(theta[i], c[i], s[i], w[i], alpha[i], dem[i], draws[i], noise_model, eta)
         for i in range(x.shape[0])
-    ])  # fmt: skip
+    ]  # fmt: skip
+    new = np.array([h for h, _ in out])
     return (wrap_position(x + speed * np.cos(new), box),
-            wrap_position(y + speed * np.sin(new), box), new)  # fmt: skip
+            wrap_position(y + speed * np.sin(new), box), new,
+            max([1.0] + [k for _, k in out]))  # fmt: skip
 
 
 def variant_sequential(x, y, theta, alpha, dem, box, radius, speed, weights, draws, variant):
-    """Algorithm 1 literally under a variant: drone i sees the new state of drones j < i."""
+    """Algorithm 1 literally under a variant: drone i sees the new state of drones j < i.
+
+    Returns ``x, y, theta`` and the largest condition number of a new heading."""
     noise_model, eta, include_self = variant
     x, y, theta = x.copy(), y.copy(), theta.copy()
+    worst = 1.0
     layer = layers(x, y, alpha, box, radius)
     k = np.array([0.0, *weights])[layer]
     for i in range(x.shape[0]):
@@ -173,12 +188,13 @@ def variant_sequential(x, y, theta, alpha, dem, box, radius, speed, weights, dra
             nb[i] = True
         c = (k * np.cos(theta))[nb].sum()
         s = (k * np.sin(theta))[nb].sum()
-        theta[i] = _variant_heading(
+        theta[i], cond = _variant_heading(
             theta[i], c, s, k[nb].sum(), alpha[i], dem[i], draws[i], noise_model, eta
         )
+        worst = max(worst, cond)
         x[i] = wrap_position(x[i] + speed * np.cos(theta[i]), box)
         y[i] = wrap_position(y[i] + speed * np.sin(theta[i]), box)
-    return x, y, theta
+    return x, y, theta, worst
 
 
 def consistency_degree(theta: np.ndarray, alpha: np.ndarray, reference: float | None) -> float:

@@ -20,11 +20,15 @@ MODELS = ("angular", "vectorial", "vectorial-unit")
 
 
 def oracle_variant(case, noise_model, include_self):
+    """The oracle's steps, and the product over steps of each step's largest condition
+    number of a heading: how much the roundings of the sums can move the results (an
+    ill-conditioned heading's error moves its neighbours' sums in the next step)."""
     rng = np.random.default_rng(case["seed"])
     eta = case["noise"]
     n = case["x"].size
     step = oracle.variant_sequential if case["update"] == "sequential" else oracle.variant_step
     x, y, th = case["x"], case["y"], case["th"]
+    cond = 1.0
     for _ in range(case["steps"]):
         if eta == 0:
             draws = np.zeros(n)
@@ -33,9 +37,11 @@ def oracle_variant(case, noise_model, include_self):
         else:
             draws = rng.uniform(0.0, 2 * np.pi, n)
         variant = (noise_model, eta, include_self)
-        x, y, th = step(x, y, th, case["alpha"], case["dem"], case["box"], case["radius"],
-                        case["speed"], case["weights"], draws, variant)  # fmt: skip
-    return x, y, th
+        x, y, th, worst = step(x, y, th, case["alpha"], case["dem"], case["box"],
+                               case["radius"], case["speed"], case["weights"], draws,
+                               variant)  # fmt: skip
+        cond *= worst
+    return x, y, th, cond
 
 
 @settings(max_examples=60)
@@ -47,10 +53,14 @@ def test_every_variant_matches_the_oracle(case, noise_model, include_self):
         *args, noise=case["noise"], seed=case["seed"], update=case["update"],
         noise_model=noise_model, include_self=include_self,
     )  # fmt: skip
-    ox, oy, ot = oracle_variant(case, noise_model, include_self)
-    assert angle_error(kt, ot) < TOL
-    assert position_error(kx, ox, case["box"]) < TOL
-    assert position_error(ky, oy, case["box"]) < TOL
+    ox, oy, ot, cond = oracle_variant(case, noise_model, include_self)
+    # Exact to 1e-12 while no heading is ill conditioned; a heading near the cancelling of
+    # its sums (say vectorial noise as large as the mean heading) is only as exact as the
+    # sums' rounding (~1e-14 relative, for up to 150 terms) times its condition number.
+    tol = max(TOL, 1e-14 * cond)
+    assert angle_error(kt, ot) < tol
+    assert position_error(kx, ox, case["box"]) < tol
+    assert position_error(ky, oy, case["box"]) < tol
 
 
 def _lone_turns(noise_model: str, eta: float, steps: int, seed: int = 0) -> np.ndarray:
