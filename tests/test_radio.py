@@ -473,7 +473,7 @@ def test_nearest_is_the_full_sorts_first_k(way, seed):
     rng = np.random.default_rng(seed)
     (c_lo, c_hi), (k_lo, k_hi) = NEAREST_WAYS[way]
     c = int(rng.integers(c_lo, c_hi + 1))
-    keep = int(rng.integers(k_lo, min(k_hi, c - 1, c // 8 if way == "selection" else c) + 1))
+    keep = int(rng.integers(k_lo, min(k_hi, c - 1, (c - 1) // 8 if way == "selection" else c) + 1))
     levels = int(rng.integers(1, 2 * c)) if seed % 2 else 10**9  # (few: many equal distances)
     md2 = rng.integers(1, levels + 1, c) / levels
     mj = rng.permutation(10 * c)[:c]

@@ -35,7 +35,7 @@ from flocknav.kernels.flocking import (
     all_sums,
 )
 from flocknav.kernels.grid import block_runs, cell_index, grid_shape, minimum_image, wrap_cell
-from flocknav.kernels.stages import PAD, X, Y, band_size, turn
+from flocknav.kernels.stages import PAD, X, Y, band_size, splat8, turn
 
 # The receiver loop calls no function that takes an array unless it is inlined
 # (numba's IR inlining, inline="always"): each array passed to a compiled call
@@ -116,17 +116,17 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     candidates at a time: each candidate's differences by the minimum image
     (the exact ones: no candidate is shifted; in a block without a periodic
     shift, of 6 cells a side or more, the plain differences, which are
-    those), the exact range test and,
-    with loss, every candidate's loss draw, into bits of the messages in
-    range and of those that arrive; only the arrived are then visited, in
-    order. In brute force, or with sensing noise (:func:`_in_range`; the
-    block's senders then at their images next to it, the runs' periodic
-    shifts), a first pass keeps the candidates within a hair more than the
-    window, and only these go through the exact test (by the minimum image)
-    and the noise; then the loss draws (:func:`_keep_arrived`). Results do
-    not depend on the first pass: it keeps every candidate the exact test
-    can accept, in the same order, and a loss draw of a message out of range
-    decides nothing. Then the nearest K (:func:`_nearest`).
+    those), the exact range test and, with loss, every candidate's loss
+    draw, into bits of the messages in range and of those that arrive; only
+    the arrived are then visited, in order. In brute force, or with sensing
+    noise (:func:`_in_range`; the block's senders then at their images next
+    to it, the runs' periodic shifts), a first pass keeps the candidates
+    within a hair more than the window, and only these go through the exact
+    test (by the minimum image) and the noise; then the loss draws
+    (:func:`_keep_arrived`). Results do not depend on the first pass: it
+    keeps every candidate the exact test can accept, in the same order, and
+    a loss draw of a message out of range decides nothing. Then the nearest
+    K (:func:`_nearest`).
 
     ``flight``: ``(weights, ra2, forces, out)`` as for :func:`radio_sums`.
     With a delay (``src != dst``) the senders' codes are all known already:
@@ -567,10 +567,8 @@ def _below8(typingctx, a, q, x, lanes):
         arr = context.make_array(signature.args[0])(context, builder, args[0])
         v = builder.load(builder.bitcast(builder.gep(arr.data, [args[1]]), v8.as_pointer()),
                          align=8)  # fmt: skip
-        one = builder.insert_element(ir.Constant(v8, ir.Undefined), args[2], ir.IntType(32)(0))
-        zeros = ir.Constant(ir.VectorType(ir.IntType(32), 8), [0] * 8)
-        xs = builder.shuffle_vector(one, one, zeros)
-        bits = builder.bitcast(builder.fcmp_ordered("<", v, xs), ir.IntType(8))
+        bits = builder.bitcast(builder.fcmp_ordered("<", v, splat8(builder, args[2])),
+                               ir.IntType(8))  # fmt: skip
         bits = builder.and_(bits, builder.trunc(args[3], ir.IntType(8)))
         return builder.zext(builder.ctpop(bits), ir.IntType(64))
 
@@ -610,6 +608,8 @@ def _nearest(mj, md2, c, keep, rank, sel, sd2):
             sd2[m] = md2[e]
             m += 1 if md2[e] <= bound else 0
         # Their ranks, 8 at a time: the whole vectors of sd2, then the lanes of the last one.
+        # (Written out here and below: a shared inlined function, called with md2 there
+        # and sd2 here, made numba count the arrays' references at each call, 70 ns.)
         full = m // 8 * 8
         tail = (1 << (m - full)) - 1
         total = 0

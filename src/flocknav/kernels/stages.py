@@ -186,6 +186,13 @@ def band_size(n):
     return 2 * n + 2 * PAD + 8
 
 
+def splat8(builder, x):
+    """LLVM IR for a vector of 8 copies of the scalar ``x`` (for the intrinsics)."""
+    v8 = ir.VectorType(x.type, 8)
+    one = builder.insert_element(ir.Constant(v8, ir.Undefined), x, ir.IntType(32)(0))
+    return builder.shuffle_vector(one, one, ir.Constant(ir.VectorType(ir.IntType(32), 8), [0] * 8))
+
+
 @intrinsic
 def _copy8(typingctx, dst, d, src, q, shift):
     """``dst[d:d + 8] = src[q:q + 8] (+ shift)``: one vector load and store (unchecked).
@@ -209,9 +216,7 @@ def _copy8(typingctx, dst, d, src, q, shift):
 
         v = builder.load(at(2, args[3]), align=8)
         if add:
-            one = builder.insert_element(ir.Constant(v8, ir.Undefined), args[4], ir.IntType(32)(0))
-            zeros = ir.Constant(ir.VectorType(ir.IntType(32), 8), [0] * 8)
-            v = builder.fadd(v, builder.shuffle_vector(one, one, zeros))
+            v = builder.fadd(v, splat8(builder, args[4]))
         builder.store(v, at(0, args[1]), align=8)
         return context.get_dummy_value()
 
