@@ -902,6 +902,12 @@ def fmt_pct(x: float | None) -> str:
 
 
 RADIO_ROW = {"p_loss": 0.3, "delay": 5, "max_neighbours": 7}
+# The radio row less one condition, or a delay alone (the current version only): what each costs.
+RADIO_PARTS = {
+    "no loss": {"delay": 5, "max_neighbours": 7},
+    "no nearest K": {"p_loss": 0.3, "delay": 5},
+    "delay alone": {"delay": 5},
+}
 RADIO_N = 5_000
 TARGET_RADIO_RATIO = 2.0  # radio flight cost / ideal flight cost, same worker
 
@@ -912,15 +918,21 @@ def radio_table(workers: dict[str, Worker], cfg: Config) -> list[str]:
     Interleaved ideal, radio, ideal, ... on the current version and, when the
     baseline has a radio (``--baseline-ref`` a commit with one; 223bae0 has
     none), on the baseline too, the versions alternating; medians of the
-    kernel rates. The target is the current version's cost radio / ideal.
+    kernel rates. The target is the current version's cost radio / ideal. The
+    current version also flies the row less one condition (RADIO_PARTS), to
+    show what each costs.
     """
     steps, calls = (100, 2) if cfg.quick else (200, 3)
     versions = [CURRENT, BASELINE]
     rates: dict[str, dict[str, list[float]]] = {v: {"ideal": [], "radio": []} for v in versions}
+    rates[CURRENT].update({name: [] for name in RADIO_PARTS})
     missing: dict[str, str] = {}
     for _ in range(cfg.repeats):
         for v in [v for v in versions if v not in missing]:
-            for name, radio in (("ideal", None), ("radio", RADIO_ROW)):
+            flights = [("ideal", None), ("radio", RADIO_ROW)]
+            if v == CURRENT:
+                flights += list(RADIO_PARTS.items())
+            for name, radio in flights:
                 res = workers[v].request("flight", timeout=600, n=RADIO_N, steps=steps,
                                          calls=calls, radio=radio)  # fmt: skip
                 if "error" in res:
@@ -943,6 +955,9 @@ def radio_table(workers: dict[str, Worker], cfg: Config) -> list[str]:
         lines.append(f"    radio flight, current / baseline {speedup:.2f}x")
     else:
         lines.append(f"    (baseline: no radio: {missing.get(BASELINE, 'n/a')})")
+    parts = ", ".join(f"{name} {med[CURRENT]['ideal'] / med[CURRENT][name]:.2f}x"
+                      for name in RADIO_PARTS)  # fmt: skip
+    lines.append(f"    current, cost / ideal of the row less a condition: {parts}")
     ratio = med[CURRENT]["ideal"] / med[CURRENT]["radio"]
     lines.append(f"    cost radio / ideal, current {ratio:.2f}x (target <= {TARGET_RADIO_RATIO:g}x)"
                  f" {verdict(ratio <= TARGET_RADIO_RATIO)}")  # fmt: skip
