@@ -902,11 +902,12 @@ def fmt_pct(x: float | None) -> str:
 
 
 RADIO_ROW = {"p_loss": 0.3, "delay": 5, "max_neighbours": 7}
-# The radio row less one condition, or a delay alone (the current version only): what each costs.
+# The radio row less one condition, or one alone (the current version only): what each costs.
 RADIO_PARTS = {
     "no loss": {"delay": 5, "max_neighbours": 7},
     "no nearest K": {"p_loss": 0.3, "delay": 5},
     "delay alone": {"delay": 5},
+    "loss alone": {"p_loss": 0.3},
 }
 RADIO_N = 5_000
 TARGET_RADIO_RATIO = 2.0  # radio flight cost / ideal flight cost, same worker
@@ -957,7 +958,7 @@ def radio_table(workers: dict[str, Worker], cfg: Config) -> list[str]:
         lines.append(f"    (baseline: no radio: {missing.get(BASELINE, 'n/a')})")
     parts = ", ".join(f"{name} {med[CURRENT]['ideal'] / med[CURRENT][name]:.2f}x"
                       for name in RADIO_PARTS)  # fmt: skip
-    lines.append(f"    current, cost / ideal of the row less a condition: {parts}")
+    lines.append(f"    current, cost / ideal of the row less a condition, or one alone: {parts}")
     ratio = med[CURRENT]["ideal"] / med[CURRENT]["radio"]
     lines.append(f"    cost radio / ideal, current {ratio:.2f}x (target <= {TARGET_RADIO_RATIO:g}x)"
                  f" {verdict(ratio <= TARGET_RADIO_RATIO)}")  # fmt: skip

@@ -79,13 +79,29 @@ def test_a_radio_that_changes_nothing_flies_the_ideal_flight():
 
 def test_sensing_noise_zero_is_no_sensing_noise_bit_for_bit():
     scenario = replace(navigation_scenario(), max_steps=200)
-    lossy = FlockingParams(p_loss=0.25, delay=1)
+    # (K = N keeps every message, through the lists of messages that sensing noise needs)
+    lossy = FlockingParams(p_loss=0.25, delay=1, max_neighbours=15)
     # (sigma 0 is the default, so the noisy branch is run with noise that vanishes in rounding)
     explicit = replace(lossy, sigma_pos=1e-300, sigma_heading=1e-300)
     _same(_run(lossy, scenario, 200), _run(explicit, scenario, 200))
     # ... and the radio's key leaves the flight's own stream alone: with every
     # message lost from the start nobody hears anyone in either flight.
     assert _run(replace(lossy, p_loss=1.0), scenario, 200).messages_delivered == 0
+
+
+@pytest.mark.parametrize("delay", [0, 3])
+def test_keeping_every_message_without_lists_is_the_flight_with_them(delay):
+    """No nearest K and no sensing noise: the receivers keep no lists of messages (a
+    vectorised pass, sums in another order); K = N keeps every message through the lists."""
+    scenario = replace(navigation_scenario(), max_steps=200)
+    every = FlockingParams(p_loss=0.25, delay=delay, noise=0.2)
+    a = _run(every, scenario, 200)
+    b = _run(replace(every, max_neighbours=every.agents), scenario, 200)
+    assert oracle.rounded_position_error(a.recording.positions, b.recording.positions,
+                                         0.0).max() < TOL  # fmt: skip
+    assert (a.recording.layers == b.recording.layers).all()
+    assert (a.messages_delivered, a.messages_lost) == (b.messages_delivered, b.messages_lost)
+    assert a.messages_lost > 0
 
 
 # --- loss ----------------------------------------------------------------------------
@@ -420,6 +436,18 @@ RECEIVE = {
     "lattice, open plane": {"n": 120, "box": 0.0, "lattice": True, "max_nb": 2},
     "hops 3, every message": {"n": 160, "box": 6.0, "hops": 3, "p_loss": 0.0, "max_nb": 0},
     "many neighbours": {"n": 400, "box": 4.0, "p_loss": 0.1, "max_nb": 40},
+    # Every message kept, no sensing noise, H = 2: no lists (radio._receive_all).
+    "every message (no lists)": {"n": 160, "box": 6.0, "max_nb": 0},
+    "every message, 10 cells a side": {"n": 420, "box": 10.0, "max_nb": 0},
+    "every message, failed and silent": {
+        "n": 160,
+        "box": 6.0,
+        "failed": 0.2,
+        "silent": 0.3,
+        "max_nb": 0,
+    },
+    "every message, open plane": {"n": 160, "box": 0.0, "max_nb": 0},
+    "every message, lattice": {"n": 160, "box": 6.0, "lattice": True, "max_nb": 0},
 }
 
 
@@ -438,7 +466,11 @@ def test_receive_matches_the_oracle(case, delay):
     assert codes == want_codes
     scale = 1.0 + np.abs(np.array(want_sums)).max()
     assert np.abs(sums - np.array(want_sums)).max() <= TOL * scale
-    if delay == 0:  # the kept messages themselves, in (distance, sender) order
+    cfg = RECEIVE[case]
+    lists = not (cfg.get("max_nb", 5) == 0 and cfg.get("hops", 2) == 2
+                 and not cfg.get("sigma_pos") and not cfg.get("sigma_heading"))  # fmt: skip
+    assert (csr[0][0] >= 0) == lists  # (off[0] = -1: no lists, the sums taken in the pass)
+    if delay == 0 and lists:  # the kept messages themselves, in (distance, sender) order
         off, nj, ndx, ndy, nd2, nu, nv = csr
         for p, heard in enumerate(want_kept):
             at = slice(off[p], off[p + 1])

@@ -134,7 +134,11 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     (:func:`radio_sums`, term for term) are then taken from its kept
     messages at once, and ``csr`` is left as it is; without one, ``csr``
     gets the kept messages, the layers come after all are received, and the
-    sums are :func:`radio_sums`'s.
+    sums are :func:`radio_sums`'s. When every message is kept (no nearest
+    K), without sensing noise and with H = 2, no message is listed at all:
+    :func:`_receive_all` takes the layers and the sums in each receiver's
+    vectorised pass (the same terms in another order), and ``off[0] = -1``
+    tells :func:`radio_sums` that the sums are taken.
 
     Returns ``(csr, work, delivered, lost, n_alpha)`` and writes ``layer``
     codes into ``rcode[dst]`` by label.
@@ -144,7 +148,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     off, nj, ndx, ndy, nd2, nu, nv = csr
     order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj = work[:11]
     mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv = work[11:22]
-    cd2 = work[22]
+    cd2, cwu, cwv, ccode = work[22:26]
     n = s.shape[1]
     px = s[X]
     py = s[Y]
@@ -221,17 +225,36 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     lossy = p_loss > 0.0
     lose = _loss_bound(p_loss)
     final = rcode[src, hops - 1]  # (the senders' weights: their last round's layer)
-    if inline and not turned:  # each sender's weighted heading, as each receiver weighs it
+    work = (order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj,
+            mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv, cd2, cwu, cwv, ccode)  # fmt: skip
+    exact = not (brute or noisy_pos)  # (whether the block's pass is the exact test)
+    # Every message kept, no sensing noise, H = 2: no lists (_receive_all). Without a delay
+    # the senders' layers are this step's: a pass of layers first, the sums after them all.
+    unlisted = exact and not turned and max_nb == 0 and hops == 2
+    grid_in = (mx, my, h, x0, y0, box, cstart, order, bx, by)
+    scratch = (lo, hi, shx, shy, cbx, cby, cj, cwu, cwv, ccode)
+    tests = (k, key, lim2, r2, ra2, lossy, lose, far, forces)
+    if unlisted and not inline:
+        delivered, lost = _receive_all(px, py, ids, alpha, gone, masked, rcode[src, 0],
+                                       rcode[dst, 1], grid_in, scratch, tests, wu, wv, out,
+                                       False, True)  # fmt: skip
+    if (inline or unlisted) and not turned:  # each sender's weighted heading, as weighed
         for j in range(n):
             w = weights[final[j]]
             wu[j] = w * ru[src, j]
             wv[j] = w * rv[src, j]
+    if unlisted:
+        got = _receive_all(px, py, ids, alpha, gone, masked, rcode[src, 0], rcode[dst, 1],
+                           grid_in, scratch, tests, wu, wv, out, True, inline)  # fmt: skip
+        if inline:
+            delivered, lost = got
+        off[0] = -1  # (the sums are taken: radio_sums leaves them)
+        return csr, work, delivered, lost, n_alpha
     total = 0
     last = -1
     nb = 0
     nb8 = 0
     one = np.uint64(1)
-    exact = not (brute or noisy_pos)  # (whether the block's pass is the exact test)
     wrap = box
     for p in range(n):
         if masked and gone[p]:  # a failed drone receives nothing
@@ -417,9 +440,129 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                 if nd2[e] <= r2:
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
-    work = (order, cstart, cell, bx, by, cbx, cby, cq, cand, cj, mj,
-            mdx, mdy, md2, rank, lo, hi, shx, shy, mt, wu, wv, cd2)  # fmt: skip
     return (off, nj, ndx, ndy, nd2, nu, nv), work, delivered, lost, n_alpha
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
+def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratch, tests, wu,
+                 wv, out, sums, layers):  # fmt: skip
+    """:func:`radio_receive` of every receiver when it keeps every message (no nearest
+    K), without sensing noise and with the WVEM layers (H = 2): no list of messages.
+
+    Each receiver makes one pass over its block that vectorises (as the ideal
+    flight's :func:`~flocknav.kernels.flocking._flight_sums`): every
+    candidate's differences (by the minimum image; the plain ones in a block
+    without a periodic shift), the exact range test, the loss draw, and then,
+    under the mask of the messages that arrive, with ``layers`` its layer
+    (beta when one is an alpha message from within r: ``codes``, the senders'
+    round-0 codes, into ``layer`` by label) and the counts, with ``sums`` the
+    sums of eq. 16-17 (rows ``SA, CA, FX, FY`` of ``out``, from the senders'
+    weighted headings ``wu, wv``). Without a delay the sums need every
+    sender's layer of this step: a pass of layers, then one of sums. The
+    tests and counts are those of the lists; the sums are the same terms,
+    summed in another order (``reassoc``, as the ideal flight's).
+    ``grid_in``: the senders' grid; ``scratch``: ``(lo, hi, shx, shy)`` for
+    the block's runs and ``(cbx, cby, cj, cwu, cwv, ccode)`` the block, its
+    weighted headings and codes copied with it; ``tests``: ``(k, key, lim2,
+    r2, ra2, lossy, lose, far, forces)``. Returns ``(delivered, lost)``.
+    """
+    mx, my, h, x0, y0, box, cstart, order, bx, by = grid_in
+    lo, hi, shx, shy, cbx, cby, cj, cwu, cwv, ccode = scratch
+    k, key, lim2, r2, ra2, lossy, lose, far, forces = tests
+    r_rep, r_att, k_rep, k_att = forces
+    n = px.shape[0]
+    one = np.uint64(1)
+    delivered = 0
+    lost = 0
+    last = -1
+    nb8 = 0
+    wrap = box
+    hstep = _chain(key, k)
+    for p in range(n):
+        if masked and gone[p]:  # a failed drone receives nothing
+            if layers:
+                layer[ids[p]] = 1 if alpha[p] else far
+            if sums:
+                out[SA, p] = 0.0
+                out[CA, p] = 0.0
+                out[FX, p] = 0.0
+                out[FY, p] = 0.0
+            continue
+        i = ids[p]
+        xi = px[p]
+        yi = py[p]
+        hk = _chain(hstep, i)
+        cc = cell_index(xi, yi, mx, my, h, x0, y0)
+        if cc != last:  # (receivers come sorted by cell: mostly the last one's block)
+            nr = _block_runs(cc, mx, my, box, cstart, lo, hi, shx, shy)
+            ub = np.uint64(0)
+            for r in range(nr):
+                q = np.uint64(lo[r])
+                end = np.uint64(hi[r])
+                while q < end:
+                    j = order[q]
+                    cbx[ub] = bx[q]
+                    cby[ub] = by[q]
+                    cj[ub] = j
+                    cwu[ub] = wu[j]
+                    cwv[ub] = wv[j]
+                    ccode[ub] = codes[j]
+                    ub += one
+                    q += one
+            nb = np.int64(ub)
+            nb8 = (nb + 7) // 8 * 8  # (whole vectors: far-away pads after the block)
+            for t in range(nb, nb8):
+                cbx[t] = math.inf
+                cby[t] = math.inf
+                cj[t] = -1
+                cwu[t] = 0.0
+                cwv[t] = 0.0
+                ccode[t] = far
+            last = cc
+            wrap = box
+            if mx >= 6 and my >= 6:  # (no periodic shift in the block: plain differences)
+                wrap = 0.0
+                for r in range(nr):
+                    if shx[r] != 0.0 or shy[r] != 0.0:
+                        wrap = box
+        heard = 0
+        got = 0
+        best = far
+        sa = 0.0
+        ca = 0.0
+        fx = 0.0
+        fy = 0.0
+        for e in range(nb8):
+            t = np.uint64(e)
+            dx = minimum_image(xi - cbx[t], wrap)
+            dy = minimum_image(yi - cby[t], wrap)
+            d2 = dx * dx + dy * dy
+            j = cj[t]
+            hit = (d2 > 0.0) & (d2 <= lim2) & (j != i)
+            heard += 1 if hit else 0
+            if lossy:
+                hit = hit & (_chain(_chain(hk, j), 0) >> _S11 >= lose)
+            got += 1 if hit else 0
+            best = min(best, ccode[t] if hit & (d2 <= r2) else far)
+            aligned = hit & (d2 <= ra2)
+            ca += cwu[t] if aligned else 0.0
+            sa += cwv[t] if aligned else 0.0
+            d = math.sqrt(d2)
+            inside = hit & (d <= r_att)
+            w = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
+            fx += w * dx if inside else 0.0  # (the select after the product: pads are at inf)
+            fy += w * dy if inside else 0.0
+        delivered += got
+        lost += heard - got
+        led = alpha[p]
+        if layers:
+            layer[i] = 1 if led else min(far, best + 1)
+        if sums:
+            out[SA, p] = 0.0 if led else sa  # (an alpha drone's are neither)
+            out[CA, p] = 0.0 if led else ca
+            out[FX, p] = 0.0 if led else fx
+            out[FY, p] = 0.0 if led else fy
+    return delivered, lost
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -545,7 +688,8 @@ def radio_work(n):
             np.empty(n, np.int64), np.empty(n + 8), np.empty(n + 8), np.empty(n),
             np.empty(n, np.int64), np.empty(9, np.int64),
             np.empty(9, np.int64), np.empty(9), np.empty(9), np.empty(n, np.int64),
-            np.empty(n), np.empty(n), np.empty(n + 8))  # fmt: skip
+            np.empty(n), np.empty(n), np.empty(n + 8),
+            np.empty(n + 8), np.empty(n + 8), np.empty(n + 8, np.int64))  # fmt: skip
 
 
 @intrinsic
@@ -685,6 +829,8 @@ def radio_sums(csr, alpha, gone, code, weights, ra2, forces, out):
     round (its weight); ``forces`` as for :func:`_flight_sums`.
     """
     off, nj, ndx, ndy, nd2, nu, nv = csr
+    if off[0] < 0:  # (radio_receive took the sums already: it kept every message, no lists)
+        return
     r_rep, r_att, k_rep, k_att = forces
     n = off.shape[0] - 1
     for p in range(n):
