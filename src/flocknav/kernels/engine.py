@@ -64,7 +64,9 @@ them: the plain flight is the one above, bit for bit and as fast. Given:
   step k - delay), each drone's own. In stage 5 the alignment, repulsion and
   attraction sums come from the kept messages
   (:func:`~flocknav.kernels.radio.radio_sums`; with a delay, taken in
-  stage 4 already, message by message as they are kept), each weighted by
+  stage 4 already, message by message as they are kept; when every message
+  is kept without sensing noise and H = 2, in stage 4 in each receiver's
+  vectorised pass, with no list of messages), each weighted by
   the layer its sender broadcast; the pair pass of stage 5 then counts the
   pair statistics alone (collisions, the closest pair: physical;
   :func:`~flocknav.kernels.radio.pair_stats`). No draw is taken from

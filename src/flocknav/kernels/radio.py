@@ -35,7 +35,7 @@ from flocknav.kernels.flocking import (
     all_sums,
 )
 from flocknav.kernels.grid import block_runs, cell_index, grid_shape, minimum_image, wrap_cell
-from flocknav.kernels.stages import PAD, X, Y, band_size, splat8, turn
+from flocknav.kernels.stages import PAD, X, Y, _copy8, band_size, splat8, turn
 
 # The receiver loop calls no function that takes an array unless it is inlined
 # (numba's IR inlining, inline="always"): each array passed to a compiled call
@@ -493,7 +493,7 @@ def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratc
         yi = py[p]
         hk = _chain(hstep, i)
         cc = cell_index(xi, yi, mx, my, h, x0, y0)
-        if cc != last:  # (receivers come sorted by cell: mostly the last one's block)
+        if cc != last:  # (radio_receive's block copy, with the senders' headings and codes)
             nr = _block_runs(cc, mx, my, box, cstart, lo, hi, shx, shy)
             ub = np.uint64(0)
             for r in range(nr):
@@ -863,10 +863,12 @@ def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
     Rows ``CLOSE, ZERO`` of ``out`` and the returned ``best2``, exactly
     those of :func:`~flocknav.kernels.flocking.all_sums` with ``stats_only``
     (same candidates, same images, same arithmetic; counts and minima do not
-    depend on the order). The band holds positions alone, and the counting
-    loop (:func:`~flocknav.kernels.flocking._pair_stats`) vectorises: its sums
-    are of 0 and 1, exact in any order. ``band``: ``(bx, by, col)`` scratch
-    space (grown as needed); returns ``(best2, band)``.
+    depend on the order). The band holds positions alone (copied as
+    :func:`~flocknav.kernels.stages.fill_band` copies, 8 at a time; sharing
+    that function cost the ideal flight 2 %), and the counting loop
+    (:func:`~flocknav.kernels.flocking._pair_stats`) vectorises: its sums are
+    of 0 and 1, exact in any order. ``band``: ``(bx, by, col)`` scratch space
+    (grown as needed); returns ``(best2, band)``.
     """
     if brute:  # (a periodic box too small for cells: every drone at its minimum image)
         none = np.empty(0)
@@ -884,6 +886,9 @@ def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
         col = np.empty(mx + 3, np.int64)
     rows = np.empty(3, np.int64)
     shift = np.empty(3)
+    one = np.uint64(1)
+    eight = np.uint64(8)
+    un = np.uint64(n)
     for cy in range(my):
         if start[cy * mx] == start[(cy + 1) * mx]:
             continue
@@ -896,19 +901,30 @@ def pair_stats(s, box, grid, start, brute, reach2, s2, best2, out, band):
             rows[nrow] = ry * mx
             shift[nrow] = oy
             nrow += 1
-        nb = 0
+        # (As stages.fill_band: unsigned indices, and runs of up to 8 copied 8 at a time.)
+        ub = np.uint64(0)
         for e in range(mx + 2):
-            col[e] = nb
+            col[e] = ub
             cx, ox = wrap_cell(e - 1, mx, box)
             if cx < 0:
                 continue
             for r in range(nrow):
                 c = rows[r] + cx
                 oy = shift[r]
-                for q in range(start[c], start[c + 1]):
-                    bx[nb] = x[q] + ox
-                    by[nb] = y[q] + oy
-                    nb += 1
+                q0 = np.uint64(start[c])
+                m = np.uint64(start[c + 1]) - q0
+                if m <= eight and q0 + eight <= un:
+                    _copy8(bx, ub, x, q0, ox)
+                    _copy8(by, ub, y, q0, oy)
+                    ub += m
+                    continue
+                j = np.uint64(0)
+                while j < m:
+                    bx[ub + j] = x[q0 + j] + ox
+                    by[ub + j] = y[q0 + j] + oy
+                    j += one
+                ub += m
+        nb = np.int64(ub)
         col[mx + 2] = nb
         for t in range(nb, nb + PAD):
             bx[t] = np.inf
