@@ -405,7 +405,6 @@ def engine_receive(case, k, src, dst):
     s, ids, alpha, gone, ring, settings, box, weights, ra2, forces = case
     ring = tuple(a.copy() for a in ring)
     n = s.shape[1]
-    hops = ring[5].shape[1]
     small = np.empty(4)  # (the kept messages' arrays are grown as needed)
     csr = (np.zeros(n + 1, np.int64), np.empty(4, np.int64), small, small.copy(), small.copy(),
            small.copy(), small.copy())  # fmt: skip
@@ -415,8 +414,6 @@ def engine_receive(case, k, src, dst):
         (weights, ra2, forces, out),
     )  # fmt: skip
     codes = ring[5][dst][1:][:, ids].T.tolist()
-    if src == dst:  # (the kept messages, then the sums from them)
-        kradio.radio_sums(csr, alpha, gone, ring[5][src, hops - 1], weights, ra2, forces, out)
     return csr, codes, out[:4].T, delivered, lost
 
 

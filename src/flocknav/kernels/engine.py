@@ -61,14 +61,14 @@ them: the plain flight is the one above, bit for bit and as fast. Given:
   hash), keeping those in range (0 < d <= max(r, r_align, r_att)) and of
   them the nearest ``max_neighbours``; the layers are then H - 1 relay
   rounds over the kept messages (round r from the senders' round r - 1 of
-  step k - delay), each drone's own. In stage 5 the alignment, repulsion and
-  attraction sums come from the kept messages
-  (:func:`~flocknav.kernels.radio.radio_sums`; with a delay, taken in
-  stage 4 already, message by message as they are kept; when every message
-  is kept without sensing noise and H = 2, in stage 4 in each receiver's
-  vectorised pass, with no list of messages), each weighted by
-  the layer its sender broadcast; the pair pass of stage 5 then counts the
-  pair statistics alone (collisions, the closest pair: physical;
+  step k - delay), each drone's own. Stage 4 also takes the alignment,
+  repulsion and attraction sums from the kept messages, each weighted by the
+  layer its sender broadcast (with a delay message by message as they are
+  kept; without one from the lists after the layers,
+  :func:`~flocknav.kernels.radio.radio_sums`; when every message is kept
+  without sensing noise and H = 2, in each receiver's vectorised pass, with
+  no list of messages); the pair pass of stage 5 then counts the pair
+  statistics alone (collisions, the closest pair: physical;
   :func:`~flocknav.kernels.radio.pair_stats`). No draw is taken from
   ``rng``.
 """
@@ -108,7 +108,7 @@ from flocknav.kernels.flocking import (
 )
 from flocknav.kernels.grid import grid_shape, is_small_box, minimum_image, wrap_coordinate
 from flocknav.kernels.obstacles import avoidance_heading, crosses, signed_distance
-from flocknav.kernels.radio import pair_stats, radio_receive, radio_sums, radio_work, stats_band
+from flocknav.kernels.radio import pair_stats, radio_receive, radio_work, stats_band
 from flocknav.kernels.stages import (
     NROW,
     TH,
@@ -573,8 +573,6 @@ def run(drones, model, path, obstacles, control, rng, measures, snapshots, real=
             if same:  # another drone at the same point
                 step2 = 0.0
             best2 = min(best2, step2)
-            if radio and src == dst:  # alignment and forces from the kept messages
-                radio_sums(csr, alpha, gone, ring[5][src, hops - 1], weights, ra2, forces, sums)
             if masked:
                 for p in range(n):
                     if gone[p]:

@@ -8,10 +8,10 @@ Streams: 0 the loss draw; 1, 2 the received position's Box-Muller pair; 3, 4
 the received heading's.
 
 :func:`flocknav.kernels.engine.run` calls :func:`radio_receive` (stage 4:
-what each drone receives and keeps, and the layers from it),
-:func:`radio_sums` (the velocity terms from the kept messages, without a
-delay) and :func:`pair_stats` (stage 5: the physical pair statistics,
-collisions and the closest pair, on the true positions).
+what each drone receives and keeps, the layers and the velocity terms from
+it; :func:`radio_sums` those from the kept messages without a delay) and
+:func:`pair_stats` (stage 5: the physical pair statistics, collisions and
+the closest pair, on the true positions).
 """
 
 from __future__ import annotations
@@ -128,17 +128,17 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     a loss draw of a message out of range decides nothing. Then the nearest
     K (:func:`_nearest`).
 
-    ``flight``: ``(weights, ra2, forces, out)`` as for :func:`radio_sums`.
-    With a delay (``src != dst``) the senders' codes are all known already:
-    each receiver's layer and its rows ``SA, CA, FX, FY`` of ``out``
-    (:func:`radio_sums`, term for term) are then taken from its kept
-    messages at once, and ``csr`` is left as it is; without one, ``csr``
-    gets the kept messages, the layers come after all are received, and the
-    sums are :func:`radio_sums`'s. When every message is kept (no nearest
-    K), without sensing noise and with H = 2, no message is listed at all:
-    :func:`_receive_all` takes the layers and the sums in each receiver's
-    vectorised pass (the same terms in another order), and ``off[0] = -1``
-    tells :func:`radio_sums` that the sums are taken.
+    ``flight``: ``(weights, ra2, forces, out)`` as for :func:`radio_sums`:
+    every way below writes each receiver's rows ``SA, CA, FX, FY`` of
+    ``out``. With a delay (``src != dst``) the senders' codes are all known
+    already: each receiver's layer and its sums (:func:`radio_sums`', term
+    for term) are then taken from its kept messages at once, and ``csr`` is
+    left as it is; without one, ``csr`` gets the kept messages, the layers
+    come after all are received, and then :func:`radio_sums` takes the sums
+    from ``csr``. When every message is kept (no nearest K), without sensing
+    noise and with H = 2, no message is listed at all: :func:`_receive_all`
+    takes the layers and the sums in each receiver's vectorised pass (the
+    same terms in another order), and ``off[0] = -1`` marks ``csr`` empty.
 
     Returns ``(csr, work, delivered, lost, n_alpha)`` and writes ``layer``
     codes into ``rcode[dst]`` by label.
@@ -248,7 +248,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                            grid_in, scratch, tests, wu, wv, out, True, inline)  # fmt: skip
         if inline:
             delivered, lost = got
-        off[0] = -1  # (the sums are taken: radio_sums leaves them)
+        off[0] = -1  # (no lists this step: csr holds no messages)
         return csr, work, delivered, lost, n_alpha
     total = 0
     last = -1
@@ -299,14 +299,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                     cby[t] = math.inf
                     cj[t] = -1
                 last = cc
-                # Without a periodic shift in the block (and 6 cells a side or more), no
-                # difference is beyond half the box: the minimum image is the difference.
-                wrap = box
-                if mx >= 6 and my >= 6:
-                    wrap = 0.0
-                    for r in range(nr):
-                        if shx[r] != 0.0 or shy[r] != 0.0:
-                            wrap = box
+                wrap = _block_wrap(nr, shx, shy, mx, my, box)
         # The messages in range, in candidate order: labels mj, squared distances
         # md2, and where their differences (receiver minus sender, the minimum
         # image) are: (mdx[mt[e]], mdy[mt[e]]) (the pass: by candidate; else by
@@ -440,7 +433,23 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
                 if nd2[e] <= r2:
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
-    return (off, nj, ndx, ndy, nd2, nu, nv), work, delivered, lost, n_alpha
+    csr = (off, nj, ndx, ndy, nd2, nu, nv)
+    if not inline:  # the sums from the kept messages, now that every sender's layer is known
+        radio_sums(csr, alpha, gone, final, weights, ra2, forces, out)
+    return csr, work, delivered, lost, n_alpha
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _block_wrap(nr, shx, shy, mx, my, box):
+    """The box to take a block's differences in by the minimum image: 0 (the plain
+    differences) when none of its ``nr`` runs is shifted across a periodic edge and the grid
+    has 6 cells a side or more (no difference is then beyond half the box), else ``box``."""
+    if mx < 6 or my < 6:
+        return box
+    for r in range(nr):
+        if shx[r] != 0.0 or shy[r] != 0.0:
+            return box
+    return 0.0
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
@@ -519,12 +528,7 @@ def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratc
                 cwv[t] = 0.0
                 ccode[t] = far
             last = cc
-            wrap = box
-            if mx >= 6 and my >= 6:  # (no periodic shift in the block: plain differences)
-                wrap = 0.0
-                for r in range(nr):
-                    if shx[r] != 0.0 or shy[r] != 0.0:
-                        wrap = box
+            wrap = _block_wrap(nr, shx, shy, mx, my, box)
         heard = 0
         got = 0
         best = far
@@ -829,8 +833,6 @@ def radio_sums(csr, alpha, gone, code, weights, ra2, forces, out):
     round (its weight); ``forces`` as for :func:`_flight_sums`.
     """
     off, nj, ndx, ndy, nd2, nu, nv = csr
-    if off[0] < 0:  # (radio_receive took the sums already: it kept every message, no lists)
-        return
     r_rep, r_att, k_rep, k_att = forces
     n = off.shape[0] - 1
     for p in range(n):
