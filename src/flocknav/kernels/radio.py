@@ -233,23 +233,20 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     unlisted = exact and not turned and max_nb == 0 and hops == 2
     grid_in = (mx, my, h, x0, y0, box, cstart, order, bx, by)
     scratch = (lo, hi, shx, shy, cbx, cby, cj, cwu, cwv, ccode)
-    tests = (k, key, lim2, r2, ra2, lossy, lose, far, forces)
-    if unlisted and not inline:
-        delivered, lost = _receive_all(px, py, ids, alpha, gone, masked, rcode[src, 0],
-                                       rcode[dst, 1], grid_in, scratch, tests, wu, wv, out,
-                                       False, True)  # fmt: skip
-    if (inline or unlisted) and not turned:  # each sender's weighted heading, as weighed
-        for j in range(n):
-            w = weights[final[j]]
-            wu[j] = w * ru[src, j]
-            wv[j] = w * rv[src, j]
+    tests = (k, key, lim2, r2, ra2, lose, far, forces)
+    heads = (weights, final, ru[src], rv[src], wu, wv)
     if unlisted:
-        got = _receive_all(px, py, ids, alpha, gone, masked, rcode[src, 0], rcode[dst, 1],
-                           grid_in, scratch, tests, wu, wv, out, True, inline)  # fmt: skip
-        if inline:
-            delivered, lost = got
+        rows = (rcode[src, 0], rcode[dst, 1])
+        if lossy:  # (as a literal: the flight without loss compiles without its draws)
+            delivered, lost = _unlisted(px, py, ids, alpha, gone, masked, rows, grid_in,
+                                        scratch, tests, heads, out, inline, True)  # fmt: skip
+        else:
+            delivered, lost = _unlisted(px, py, ids, alpha, gone, masked, rows, grid_in,
+                                        scratch, tests, heads, out, inline, False)  # fmt: skip
         off[0] = -1  # (no lists this step: csr holds no messages)
         return csr, work, delivered, lost, n_alpha
+    if inline and not turned:
+        _weigh(heads)
     total = 0
     last = -1
     nb = 0
@@ -439,6 +436,35 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     return csr, work, delivered, lost, n_alpha
 
 
+@njit(cache=True, nogil=True)
+def _weigh(heads):
+    """Each sender's weighted heading, as eq. 16 weighs it: ``wu, wv`` from the
+    headings ``u, v`` and the weights of the senders' final codes."""
+    weights, final, u, v, wu, wv = heads
+    for j in range(u.shape[0]):
+        w = weights[final[j]]
+        wu[j] = w * u[j]
+        wv[j] = w * v[j]
+
+
+@njit(cache=True, nogil=True)
+def _unlisted(px, py, ids, alpha, gone, masked, rows, grid_in, scratch, tests, heads, out,
+              inline, lossy):  # fmt: skip
+    """Stage 4 when every message is kept, without lists (:func:`_receive_all`): without a
+    delay (``inline`` false) a pass of layers, then the senders' weighted headings and a
+    pass of sums; with one the headings, then one pass of both. ``rows``: the senders'
+    round-0 codes and the receivers' layers; ``lossy`` is passed as a literal, so that
+    the flight without loss compiles without its draws. Returns ``(delivered, lost)``."""
+    codes, layer = rows
+    wu, wv = heads[4], heads[5]
+    if not inline:
+        _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratch,
+                     tests, wu, wv, out, False, True, lossy)  # fmt: skip
+    _weigh(heads)
+    return _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratch,
+                        tests, wu, wv, out, True, inline, lossy)  # fmt: skip
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _block_wrap(nr, shx, shy, mx, my, box):
     """The box to take a block's differences in by the minimum image: 0 (the plain
@@ -454,7 +480,7 @@ def _block_wrap(nr, shx, shy, mx, my, box):
 
 @njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
 def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratch, tests, wu,
-                 wv, out, sums, layers):  # fmt: skip
+                 wv, out, sums, layers, lossy):  # fmt: skip
     """:func:`radio_receive` of every receiver when it keeps every message (no nearest
     K), without sensing noise and with the WVEM layers (H = 2): no list of messages.
 
@@ -473,11 +499,12 @@ def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratc
     ``grid_in``: the senders' grid; ``scratch``: ``(lo, hi, shx, shy)`` for
     the block's runs and ``(cbx, cby, cj, cwu, cwv, ccode)`` the block, its
     weighted headings and codes copied with it; ``tests``: ``(k, key, lim2,
-    r2, ra2, lossy, lose, far, forces)``. Returns ``(delivered, lost)``.
+    r2, ra2, lose, far, forces)``; ``lossy``: whether to draw losses (a literal).
+    Returns ``(delivered, lost)``.
     """
     mx, my, h, x0, y0, box, cstart, order, bx, by = grid_in
     lo, hi, shx, shy, cbx, cby, cj, cwu, cwv, ccode = scratch
-    k, key, lim2, r2, ra2, lossy, lose, far, forces = tests
+    k, key, lim2, r2, ra2, lose, far, forces = tests
     r_rep, r_att, k_rep, k_att = forces
     n = px.shape[0]
     one = np.uint64(1)
