@@ -500,7 +500,9 @@ def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratc
     the block's runs and ``(cbx, cby, cj, cwu, cwv, ccode)`` the block, its
     weighted headings and codes copied with it; ``tests``: ``(k, key, lim2,
     r2, ra2, lose, far, forces)``; ``lossy``: whether to draw losses (a literal).
-    Returns ``(delivered, lost)``.
+    Returns ``(delivered, lost)``. A pass of layers alone (``sums`` false) skips
+    the receivers without an alpha sender in their block (their layer is far:
+    the only round-0 codes are 1 and far), so its counts are not the step's.
     """
     mx, my, h, x0, y0, box, cstart, order, bx, by = grid_in
     lo, hi, shx, shy, cbx, cby, cj, cwu, cwv, ccode = scratch
@@ -511,6 +513,7 @@ def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratc
     delivered = 0
     lost = 0
     last = -1
+    lead = far
     nb8 = 0
     wrap = box
     hstep = _chain(key, k)
@@ -532,6 +535,7 @@ def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratc
         if cc != last:  # (radio_receive's block copy, with the senders' headings and codes)
             nr = _block_runs(cc, mx, my, box, cstart, lo, hi, shx, shy)
             ub = np.uint64(0)
+            lead = far  # (the block's smallest code: 1 when an alpha drone sends in it)
             for r in range(nr):
                 q = np.uint64(lo[r])
                 end = np.uint64(hi[r])
@@ -543,6 +547,7 @@ def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratc
                     cwu[ub] = wu[j]
                     cwv[ub] = wv[j]
                     ccode[ub] = codes[j]
+                    lead = min(lead, codes[j])
                     ub += one
                     q += one
             nb = np.int64(ub)
@@ -556,6 +561,9 @@ def _receive_all(px, py, ids, alpha, gone, masked, codes, layer, grid_in, scratc
                 ccode[t] = far
             last = cc
             wrap = _block_wrap(nr, shx, shy, mx, my, box)
+        if not sums and lead == far:  # no alpha message in the block: the layer is far
+            layer[i] = 1 if alpha[p] else far
+            continue
         heard = 0
         got = 0
         best = far
