@@ -595,9 +595,36 @@ def test_delay_and_loss_match_the_oracle_in_3d(case, p_loss, delay):
     assert np.abs(ideal[0] - pos).max() > 1e-6
 
 
+@pytest.mark.parametrize("delay", [0, 3])
+@pytest.mark.parametrize("space", ["open", "periodic", "small box"])
+def test_keeping_every_message_without_lists_is_the_flight_with_them_in_3d(delay, space):
+    """No nearest K and no sensing noise: the 3D receivers keep no lists of messages (one
+    pass over the block, sums in another order); K = N keeps every message through them.
+    (The small box has under 3 cells a side: every sender at its minimum image. In the
+    open, the alignment's range is beyond r, so that the layers' range is not the radio's.)"""
+    params = FlockingParams(dim=3, p_loss=0.25, delay=delay, noise=0.2, r_align=1.4)
+    scenario = replace(navigation_scenario(3), max_steps=200)
+    if space == "periodic":
+        params = replace(PERIODIC_PARAMS, agents=40, p_loss=0.25, delay=delay, noise=0.2)
+        scenario = replace(PERIODIC, max_steps=200)
+    elif space == "small box":
+        params = replace(PERIODIC_PARAMS, box=2.5, agents=25, p_loss=0.25, delay=delay)
+        scenario = replace(PERIODIC, max_steps=200, informed_start=(1.25, 1.25, 1.25),
+                           start_region=(0.25, 0.25, 0.25, 2.25, 2.25, 2.25))  # fmt: skip
+    a = _run(params, scenario, 200)
+    b = _run(replace(params, max_neighbours=params.agents), scenario, 200)
+    box = params.box if space != "open" else 0.0
+    assert oracle.rounded_position_error(a.recording.positions, b.recording.positions,
+                                         box).max() < TOL  # fmt: skip
+    assert (a.recording.layers == b.recording.layers).all()
+    assert (a.messages_delivered, a.messages_lost) == (b.messages_delivered, b.messages_lost)
+    assert a.messages_lost > 0 and (a.recording.layers == 2).any()
+
+
 def test_sensing_noise_zero_is_no_sensing_noise_bit_for_bit_in_3d():
     scenario = replace(navigation_scenario(3), max_steps=200)
-    lossy = FlockingParams(dim=3, p_loss=0.25, delay=1)
+    # (K = N keeps every message, through the lists of messages that sensing noise needs)
+    lossy = FlockingParams(dim=3, p_loss=0.25, delay=1, max_neighbours=15)
     # (sigma 0 is the default: the noisy branch is run with noise that vanishes in rounding)
     explicit = replace(lossy, sigma_pos=1e-300, sigma_heading=1e-300)
     a, b = _run(lossy, scenario, 200), _run(explicit, scenario, 200)

@@ -69,7 +69,15 @@ from flocknav.kernels.grid import (
     wrap_cell,
     wrap_coordinate,
 )
-from flocknav.kernels.radio import _chain, _gaussians, _nearest, _range_limit, _uniform
+from flocknav.kernels.radio import (
+    _S11,
+    _chain,
+    _gaussians,
+    _loss_bound,
+    _nearest,
+    _range_limit,
+    _uniform,
+)
 from flocknav.kernels.stages import place_by_cell
 
 ANGULAR = 0
@@ -1347,11 +1355,13 @@ def radio_work3(n):
             np.empty((3, n)), np.empty(n, np.int64), np.empty((3, n)), np.empty(n, np.int64),
             np.empty((4, n)), np.empty(n, np.int64), np.empty(n), np.empty(27, np.int64),
             np.empty(27, np.int64), np.empty((27, 3)), np.empty(n, np.int64),
-            np.empty(n + 8))  # fmt: skip
+            np.empty(n + 8), np.empty((6, n)), np.empty((3, n)), np.empty(n, np.int64),
+            np.empty((3, n + 8)), np.empty(n + 8, np.int64), np.empty(n + 8, np.int64),
+            np.empty((3, n + 8)))  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
-def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work):
+def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work, flight):
     """Stage 4 of a 3D flight with radio: the step's messages, received and kept, and the
     layers from them (the 2D engine's ``radio_receive``, docs/realworld.md section 5).
 
@@ -1373,11 +1383,19 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
     label)``. The layers are H - 1 relay rounds over the kept messages, round r from the
     senders' round r - 1 of step k - delay (of this step when ``src == dst``). Returns
     ``(csr, work, delivered, lost, n_alpha)``.
+
+    When every message is kept (no nearest K), without sensing noise and with H = 2, no
+    message is listed: :func:`_receive_all3` takes each receiver's layer and its sums of
+    eq. 16-17 in its pass over the block (the same terms in another order), into
+    ``work``'s rows ``rs`` (by sorted position), and ``off[0] = -1`` tells
+    :func:`radio_sums3` to take them from there. ``flight``: ``(weights, ra2,
+    forces)``, as for :func:`radio_sums3`.
     """
     rpos, rhead, rok, rcode = ring
     p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = settings
     off, nj, nd = csr
-    order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel, sd2 = work
+    order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel, sd2 = work[:15]
+    rs, sw, scode, cb, cj, ccode, cw = work[15:]
     n = s.shape[1]
     hops = rcode.shape[1]
     masked = gone.shape[0] > 0
@@ -1435,6 +1453,35 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
     lost = 0
     total = 0
     off[0] = 0
+    if not noisy_pos and sigma_heading == 0.0 and max_nb == 0 and hops == 2:
+        # Every message kept, no noise, H = 2: no lists (without a delay the senders'
+        # layers are this step's: a pass of layers first, the sums after them all).
+        weights, ra2, forces = flight
+        blocks = (grid, inv_h, brute, box, m, cstart, order, bpos, lo, hi, sh, cb, cj, ccode, cw)
+        tests = (k, key, lim2, r2, ra2, _loss_bound(p_loss), far, forces)
+        codes = rcode[src, 0]
+        layer = rcode[dst, 1]
+        for q in range(m):  # the senders' round-0 codes, by place in the grid
+            scode[q] = codes[order[q]]
+        lossy = p_loss > 0.0  # (passed as a literal: without loss, no draws are compiled)
+        flock = (s, ids, alpha, gone, masked, scode, layer)
+        if src == dst and lossy:
+            _receive_all3(flock, blocks, tests, sw, rs, True, False)
+        elif src == dst:
+            _receive_all3(flock, blocks, tests, sw, rs, False, False)
+        for q in range(m):  # and their weighted headings, now that their layers are known
+            j = order[q]
+            w = weights[rcode[src, 1, j]]
+            for a in range(3):
+                sw[a, q] = w * rhead[src, a, j]
+        if lossy:
+            delivered, lost = _receive_all3(flock, blocks, tests, sw, rs, True, True)
+        else:
+            delivered, lost = _receive_all3(flock, blocks, tests, sw, rs, False, True)
+        off[0] = -1  # (no lists: the sums are in work's rs)
+        work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel,
+                sd2, rs, sw, scode, cb, cj, ccode, cw)  # fmt: skip
+        return (off, nj, nd), work, delivered, lost, n_alpha
     for p in range(n):
         if masked and gone[p]:  # a failed drone receives nothing
             off[p + 1] = total
@@ -1573,8 +1620,156 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
                 if nd[3, e] <= r2:
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
-    work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel, sd2)
+    work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel, sd2,
+            rs, sw, scode, cb, cj, ccode, cw)  # fmt: skip
     return (off, nj, nd), work, delivered, lost, n_alpha
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc"}, error_model="numpy")
+def _receive_all3(flock, blocks, tests, sw, rs, lossy, both):
+    """Every receiver's pass over its block when it keeps every message (:func:`radio_receive3`).
+
+    ``flock``: ``(s, ids, alpha, gone, masked, scode, layer)``: the sorted state, labels,
+    alpha flags, failed drones, the senders' round-0 codes by place in their grid, and
+    the receivers' layers by label (written). The block's senders are copied, with their
+    codes and weighted headings ``sw`` (by place), into one buffer padded to whole
+    vectors, once for the receivers of a cell; then one pass over it that vectorises:
+    each sender's differences, the exact range test and the loss draw, and under the mask
+    of the messages that arrive the layer (beta when one is an alpha message from within
+    r) and, with ``both``, the sums of eq. 16-17 into rows ``AX`` ... ``FZ3`` of ``rs``
+    (by sorted position). The tests and counts are those of the lists; the sums are the
+    same terms in another order (``reassoc``). ``lossy`` and ``both`` come as literals.
+    Without ``both`` (a pass of layers, before the senders' layers are all known) only
+    the layers are written, and a receiver without an alpha sender in its block is not
+    visited (its layer is far: the round-0 codes are 1 and far); the counts
+    ``(delivered, lost)`` returned are those of the pass with ``both``.
+    """
+    s, ids, alpha, gone, masked, scode, layer = flock
+    grid, inv_h, brute, box, m, cstart, order, bpos, lo, hi, sh, cb, cj, ccode, cw = blocks
+    k, key, lim2, r2, ra2, lose, far, forces = tests
+    r_rep, r_att, k_rep, k_att = forces
+    mx, my, mz = grid[0], grid[1], grid[2]
+    n = s.shape[1]
+    hstep = _chain(key, k)
+    delivered = 0
+    lost = 0
+    nr = 1
+    last = -1
+    lead = far
+    nb8 = 0
+    wrap = box
+    one = np.uint64(1)
+    for p in range(n):
+        i = ids[p]
+        led = alpha[p]
+        if (masked and gone[p]) or (led and not both):  # (an alpha drone's layer is 1)
+            layer[i] = 1 if led else far
+            if both:
+                for a in range(6):
+                    rs[a, p] = 0.0
+            continue
+        xi = s[X, p]
+        yi = s[Y, p]
+        zi = s[Z, p]
+        hk = _chain(hstep, i)
+        cc = 0
+        if not brute:
+            cc = (_cell_of(zi, grid[6], inv_h, mz) * my + _cell_of(yi, grid[5], inv_h, my)
+                  ) * mx + _cell_of(xi, grid[4], inv_h, mx)  # fmt: skip
+        if cc != last:
+            # The block's senders, copied once for the receivers of a cell (they come sorted
+            # by the engine's cells) into one buffer padded with far-away entries to whole
+            # vectors of 8, so that the pass is one loop that vectorises. Its differences are
+            # all by the minimum image when a run crosses a periodic face (or in brute
+            # force), else all plain: the same as radio_receive3's for every sender in
+            # range (with 3 cells a side or more, a plain difference across the block is
+            # below 2 h and its minimum image beyond h, out of range either way).
+            if brute:
+                lo[0] = 0
+                hi[0] = m
+            else:
+                nr = block_runs3(cc, grid, box, cstart, lo, hi, sh)
+            wrap = box if brute else 0.0
+            lead = far  # (the block's smallest code: 1 when an alpha drone sends in it)
+            ub = np.uint64(0)
+            for r in range(nr):
+                if not brute and (sh[r, 0] != 0.0 or sh[r, 1] != 0.0 or sh[r, 2] != 0.0):
+                    wrap = box
+                q = np.uint64(lo[r])
+                end = np.uint64(hi[r])
+                while q < end:
+                    cb[0, ub] = bpos[0, q]
+                    cb[1, ub] = bpos[1, q]
+                    cb[2, ub] = bpos[2, q]
+                    cj[ub] = order[q]
+                    ccode[ub] = scode[q]
+                    lead = min(lead, scode[q])
+                    cw[0, ub] = sw[0, q]
+                    cw[1, ub] = sw[1, q]
+                    cw[2, ub] = sw[2, q]
+                    ub += one
+                    q += one
+            nb = np.int64(ub)
+            nb8 = (nb + 7) // 8 * 8
+            for t in range(nb, nb8):
+                cb[0, t] = math.inf
+                cb[1, t] = math.inf
+                cb[2, t] = math.inf
+                cj[t] = -1
+                ccode[t] = far
+                cw[0, t] = 0.0
+                cw[1, t] = 0.0
+                cw[2, t] = 0.0
+            last = cc
+        if not both and lead == far:  # no alpha message in the block: the layer is far
+            layer[i] = far
+            continue
+        heard = 0
+        got = 0
+        best = far
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for e in range(nb8):
+            t = np.uint64(e)
+            dx = minimum_image(xi - cb[0, t], wrap)
+            dy = minimum_image(yi - cb[1, t], wrap)
+            dz = minimum_image(zi - cb[2, t], wrap)
+            d2 = dx * dx + dy * dy + dz * dz
+            j = cj[t]
+            hit = (d2 > 0.0) & (d2 <= lim2) & (j != i)
+            heard += 1 if hit else 0
+            if lossy:
+                hit = hit & (_chain(_chain(hk, j), 0) >> _S11 >= lose)
+            got += 1 if hit else 0
+            best = min(best, ccode[t] if hit & (d2 <= r2) else far)
+            if both:
+                aligned = hit & (d2 <= ra2)
+                ax += cw[0, t] if aligned else 0.0
+                ay += cw[1, t] if aligned else 0.0
+                az += cw[2, t] if aligned else 0.0
+                d = math.sqrt(d2)
+                inside = hit & (d <= r_att)
+                f = (r_rep - d) / d * (k_rep if d <= r_rep else k_att)
+                fx += f * dx if inside else 0.0  # (the select after the product: pads at inf)
+                fy += f * dy if inside else 0.0
+                fz += f * dz if inside else 0.0
+        delivered += got
+        lost += heard - got
+        if both:
+            layer[i] = 1 if led else min(far, best + 1)
+            rs[AX, p] = 0.0 if led else ax  # (an alpha drone's are neither)
+            rs[AY, p] = 0.0 if led else ay
+            rs[AZ, p] = 0.0 if led else az
+            rs[FX3, p] = 0.0 if led else fx
+            rs[FY3, p] = 0.0 if led else fy
+            rs[FZ3, p] = 0.0 if led else fz
+        else:
+            layer[i] = min(far, best + 1)
+    return delivered, lost
 
 
 @njit(cache=True, nogil=True)
@@ -2089,8 +2284,9 @@ def run3(drones, model, path, obstacles, control, rng, measures, snapshots, real
             src = (k + 1) % slots if delay > 0 else dst
             settings = (radio_set[1], radio_set[4], radio_set[5], int(radio_set[3]),
                         radio_reach, radius, radio_key[0], hops + 1)  # fmt: skip
+            flight = (weights, ra2, forces)
             csr, work, sent_k, lost_k, n_alpha = radio_receive3(
-                st, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work
+                st, ids, alpha, gone, ring, src, dst, k, settings, box, csr, work, flight
             )
             final_code = ring[3][dst, hops - 1]
             for p in range(n):
@@ -2161,7 +2357,9 @@ def run3(drones, model, path, obstacles, control, rng, measures, snapshots, real
                 if sums[ZERO3, p] > 1.0:  # another drone at the same point
                     step2 = 0.0
             best2 = min(best2, step2)
-            if radio:  # alignment and forces from the kept messages (the pairs: statistics)
+            if radio and csr[0][0] < 0:  # (no lists: the receivers' pass took the sums)
+                sums[AX : FZ3 + 1] = work[15]
+            elif radio:  # alignment and forces from the kept messages (the pairs: statistics)
                 radio_sums3(csr, alpha, gone, ring[3][src, hops - 1], weights, ra2, forces,
                             sums)  # fmt: skip
             if masked:
