@@ -611,6 +611,7 @@ def test_keeping_every_message_without_lists_is_the_flight_with_them_in_3d(delay
         params = replace(PERIODIC_PARAMS, box=2.5, agents=25, p_loss=0.25, delay=delay)
         scenario = replace(PERIODIC, max_steps=200, informed_start=(1.25, 1.25, 1.25),
                            start_region=(0.25, 0.25, 0.25, 2.25, 2.25, 2.25))  # fmt: skip
+    scenario = replace(scenario, failures=((3, 40), (0, 120)))  # (a follower, then the leader)
     a = _run(params, scenario, 200)
     b = _run(replace(params, max_neighbours=params.agents), scenario, 200)
     box = params.box if space != "open" else 0.0
@@ -624,7 +625,7 @@ def test_keeping_every_message_without_lists_is_the_flight_with_them_in_3d(delay
 def test_sensing_noise_zero_is_no_sensing_noise_bit_for_bit_in_3d():
     scenario = replace(navigation_scenario(3), max_steps=200)
     # (K = N keeps every message, through the lists of messages that sensing noise needs)
-    lossy = FlockingParams(dim=3, p_loss=0.25, delay=1, max_neighbours=15)
+    lossy = FlockingParams(dim=3, p_loss=0.25, delay=1, max_neighbours=FlockingParams().agents)
     # (sigma 0 is the default: the noisy branch is run with noise that vanishes in rounding)
     explicit = replace(lossy, sigma_pos=1e-300, sigma_heading=1e-300)
     a, b = _run(lossy, scenario, 200), _run(explicit, scenario, 200)

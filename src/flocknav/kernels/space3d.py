@@ -1387,9 +1387,10 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
     When every message is kept (no nearest K), without sensing noise and with H = 2, no
     message is listed: :func:`_receive_all3` takes each receiver's layer and its sums of
     eq. 16-17 in its pass over the block (the same terms in another order), into
-    ``work``'s rows ``rs`` (by sorted position), and ``off[0] = -1`` tells
-    :func:`radio_sums3` to take them from there. ``flight``: ``(weights, ra2,
-    forces)``, as for :func:`radio_sums3`.
+    ``work``'s rows ``rs`` (``work[15]``, by sorted position), and ``off[0] = -1``
+    marks ``csr`` empty: the engine then takes the sums from ``rs`` instead of calling
+    :func:`radio_sums3`. ``flight``: ``(weights, ra2, forces)``, as for
+    :func:`radio_sums3`.
     """
     rpos, rhead, rok, rcode = ring
     p_loss, sigma_pos, sigma_heading, max_nb, reach, radius, key, far = settings
@@ -1465,10 +1466,8 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
             scode[q] = codes[order[q]]
         lossy = p_loss > 0.0  # (passed as a literal: without loss, no draws are compiled)
         flock = (s, ids, alpha, gone, masked, scode, layer)
-        if src == dst and lossy:
+        if src == dst:  # (with radio on, a flight without delay has loss)
             _receive_all3(flock, blocks, tests, sw, rs, True, False)
-        elif src == dst:
-            _receive_all3(flock, blocks, tests, sw, rs, False, False)
         for q in range(m):  # and their weighted headings, now that their layers are known
             j = order[q]
             w = weights[rcode[src, 1, j]]
@@ -1638,7 +1637,11 @@ def _receive_all3(flock, blocks, tests, sw, rs, lossy, both):
     of the messages that arrive the layer (beta when one is an alpha message from within
     r) and, with ``both``, the sums of eq. 16-17 into rows ``AX`` ... ``FZ3`` of ``rs``
     (by sorted position). The tests and counts are those of the lists; the sums are the
-    same terms in another order (``reassoc``). ``lossy`` and ``both`` come as literals.
+    same terms in another order (``reassoc`` without ``nsz``: LLVM's reassociation pass
+    then leaves ``d2``'s three terms in their order, and only the vectoriser reorders
+    the accumulations; 20 pairs built at the range's edge, where another order of the
+    three terms crosses it, got the list path's decisions). ``lossy`` and ``both`` come
+    as literals.
     Without ``both`` (a pass of layers, before the senders' layers are all known) only
     the layers are written, and a receiver without an alpha sender in its block is not
     visited (its layer is far: the round-0 codes are 1 and far); the counts
@@ -1704,9 +1707,10 @@ def _receive_all3(flock, blocks, tests, sw, rs, lossy, both):
                     cj[ub] = order[q]
                     ccode[ub] = scode[q]
                     lead = min(lead, scode[q])
-                    cw[0, ub] = sw[0, q]
-                    cw[1, ub] = sw[1, q]
-                    cw[2, ub] = sw[2, q]
+                    if both:  # (the senders' weighted headings are known for the sums)
+                        cw[0, ub] = sw[0, q]
+                        cw[1, ub] = sw[1, q]
+                        cw[2, ub] = sw[2, q]
                     ub += one
                     q += one
             nb = np.int64(ub)
@@ -2052,7 +2056,8 @@ def run3(drones, model, path, obstacles, control, rng, measures, snapshots, real
         hazard draws one uniform a live drone after the noise (in label
         order); the swarm metrics by :func:`live_cohesion3` and
         :func:`largest_component3`; the radio by :func:`radio_receive3`
-        (stage 4: layers) and :func:`radio_sums3` (the velocity terms), the
+        (stage 4: layers; with every message kept and no noise also the velocity
+        terms) and :func:`radio_sums3` (the velocity terms from the lists), the
         pair pass then counting the pair statistics (physical).
     """
     pos, e_in, informed, demanded, target, arrivals = drones
