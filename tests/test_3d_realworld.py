@@ -622,6 +622,42 @@ def test_keeping_every_message_without_lists_is_the_flight_with_them_in_3d(delay
     assert a.messages_lost > 0 and (a.recording.layers == 2).any()
 
 
+def test_the_3d_range_test_without_lists_is_exact_at_the_edge():
+    """Senders at distance R = 1 from a receiver at the origin, each where another grouping
+    of d2's three terms would cross the range: the pass without lists (fastmath reassoc)
+    decides each as the lists do, d2 summed x, y, z in order."""
+    from flocknav.kernels.radio import _range_limit
+
+    lim2 = _range_limit(1.0)
+    rng = np.random.default_rng(7)
+    edge, kept = [], []
+    while len(edge) < 16:
+        v = rng.normal(size=3)
+        v /= np.linalg.norm(v)
+        sq = v * v
+        ordered = (sq[0] + sq[1]) + sq[2]
+        others = (sq[0] + (sq[1] + sq[2]), (sq[0] + sq[2]) + sq[1])
+        if any((o <= lim2) != (ordered <= lim2) for o in others):
+            edge.append(-v)  # (the receiver minus the sender is then v, exactly)
+            kept.append(ordered <= lim2)
+    assert 0 < sum(kept) < len(kept)  # both decisions are at stake
+    n = len(edge) + 1
+    x = np.vstack([np.zeros(3), edge])
+    e = rng.normal(size=(n, 3))
+    e /= np.linalg.norm(e, axis=1)[:, None]
+    zeros = np.zeros(n, np.int64)
+    state = FlightState(x, e, zeros, zeros, None)
+    scenario = Scenario(path=Waypoints(((5.0, 5.0, 5.0), (9.0, 0.0, 0.0))),
+                        informed_start=(0.0, 0.0, 0.0),
+                        start_region=(-1.0, -1.0, -1.0, 1.0, 1.0, 1.0), max_steps=1)  # fmt: skip
+    params = FlockingParams(agents=n, dim=3, noise=0.0, p_loss=1e-300)  # (loss never drawn)
+    run = RunParams(threshold=None, max_steps=1)
+    free = run_flight(params, scenario, state=state, run=run)
+    lists = run_flight(replace(params, max_neighbours=n), scenario, state=state, run=run)
+    assert free.messages_delivered == lists.messages_delivered
+    assert free.messages_lost == lists.messages_lost == 0
+
+
 def test_sensing_noise_zero_is_no_sensing_noise_bit_for_bit_in_3d():
     scenario = replace(navigation_scenario(3), max_steps=200)
     # (K = N keeps every message, through the lists of messages that sensing noise needs)

@@ -1639,9 +1639,8 @@ def _receive_all3(flock, blocks, tests, sw, rs, lossy, both):
     (by sorted position). The tests and counts are those of the lists; the sums are the
     same terms in another order (``reassoc`` without ``nsz``: LLVM's reassociation pass
     then leaves ``d2``'s three terms in their order, and only the vectoriser reorders
-    the accumulations; 20 pairs built at the range's edge, where another order of the
-    three terms crosses it, got the list path's decisions). ``lossy`` and ``both`` come
-    as literals.
+    the accumulations: tests/test_3d_realworld.py flies senders at the range's edge, where
+    another order of the three terms crosses it). ``lossy`` and ``both`` come as literals.
     Without ``both`` (a pass of layers, before the senders' layers are all known) only
     the layers are written, and a receiver without an alpha sender in its block is not
     visited (its layer is far: the round-0 codes are 1 and far); the counts
