@@ -253,6 +253,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
     nb8 = 0
     one = np.uint64(1)
     wrap = box
+    hstep = _chain(key, k)
     for p in range(n):
         if masked and gone[p]:  # a failed drone receives nothing
             off[p + 1] = total
@@ -267,7 +268,7 @@ def radio_receive(s, ids, alpha, gone, ring, src, dst, k, radio, box, csr, work,
         i = ids[p]
         xi = px[p]
         yi = py[p]
-        hk = _chain(_chain(key, k), i)
+        hk = _chain(hstep, i)
         if brute:
             nb = cstart[1]  # (every sender, each at its minimum image below)
         else:

@@ -1446,10 +1446,13 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
         order[q] = slab[t]
         for a in range(3):
             bpos[a, q] = spos[a, t]
+    work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel, sd2,
+            rs, sw, scode, cb, cj, ccode, cw)  # fmt: skip
     win2 = window * window * (1.0 + 1e-12)
     lim2 = _range_limit(reach)
     r2 = radius * radius
     noisy_pos = sigma_pos > 0.0
+    hstep = _chain(key, k)
     delivered = 0
     lost = 0
     total = 0
@@ -1478,8 +1481,6 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
         else:
             delivered, lost = _receive_all3(flock, blocks, tests, sw, rs, False, True)
         off[0] = -1  # (no lists: the sums are in work's rs)
-        work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel,
-                sd2, rs, sw, scode, cb, cj, ccode, cw)  # fmt: skip
         return (off, nj, nd), work, delivered, lost, n_alpha
     for p in range(n):
         if masked and gone[p]:  # a failed drone receives nothing
@@ -1489,7 +1490,7 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
         xi = s[X, p]
         yi = s[Y, p]
         zi = s[Z, p]
-        hk = _chain(_chain(key, k), i)
+        hk = _chain(hstep, i)
         if brute:
             nr = 1
             lo[0] = 0
@@ -1619,8 +1620,6 @@ def radio_receive3(s, ids, alpha, gone, ring, src, dst, k, settings, box, csr, w
                 if nd[3, e] <= r2:
                     best = min(best, rcode[src, rnd - 1, nj[e]])
             rcode[dst, rnd, i] = min(far, best + 1)
-    work = (order, cstart, cell, spos, slab, bpos, mj, md, rank, lossu, lo, hi, sh, sel, sd2,
-            rs, sw, scode, cb, cj, ccode, cw)  # fmt: skip
     return (off, nj, nd), work, delivered, lost, n_alpha
 
 
